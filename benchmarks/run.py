@@ -1,0 +1,34 @@
+"""Run every benchmark (``make bench``): each ``benchmarks/bench_*.py`` defines ``main() -> None``
+and prints its own figures.  ``python benchmarks/run.py quest`` runs only ``bench_quest.py``."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def main(argv: list[str]) -> int:
+    wanted = set(argv)
+    scripts = sorted(HERE.glob("bench_*.py"))
+    if wanted:
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") in wanted]
+        if not scripts:
+            print(f"benchmarks/run.py: no benchmark named {sorted(wanted)}", file=sys.stderr)
+            return 2
+    for script in scripts:
+        print(f"== {script.stem} ==", flush=True)
+        spec = importlib.util.spec_from_file_location(script.stem, script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        start = time.perf_counter()
+        module.main()
+        print(f"({script.stem} took {time.perf_counter() - start:.1f} s)\n", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""Stimulus geometry (plain numpy) and the moderngl flat-shading renderer."""
