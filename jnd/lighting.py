@@ -1,0 +1,142 @@
+"""Light directions: fixed in model space, fixed to the camera, or sampled per vertex (light-independent mode).
+
+Every light here is a white directional light given as the unit vector *towards* the light,
+in model coordinates (the ``l`` of Eq. 1).
+
+Camera-relative lights (paper §5.2 uses a front and a top-left light fixed to the camera):
+
+- ``front``: along the camera's backward axis, i.e. from the model towards the viewer;
+- ``top-left``: ``(-1, 1, 1) / sqrt(3)`` in camera coordinates (x right, y up, z towards the viewer).
+
+Light-independent mode (paper §4.4): the JND is the minimum over many light directions on the
+half-sphere above the vertex.  The paper only says that sampling near the tangent plane suffices,
+because the contrast changes slowly for lights near the normal (Eq. 3: ``tan(theta)``).  Our scheme,
+deterministic so that results are reproducible (meshJND draws azimuths from an unseeded generator):
+
+- the half-sphere is the one around the vertex normal ``n``;
+- the largest polar angle is ``0.85 * alpha_bar``, with ``alpha_bar = pi/2 - mean angle between n and
+  the normals of the faces around the vertex`` (meshJND's bound: beyond it the light grazes, or goes
+  below, the faces around the vertex, whose contrast is then no longer a property of the surface but
+  of the shadow terminator); ``alpha_bar`` falls back to ``pi/8`` where it is below that (very sharp
+  vertices), as in meshJND;
+- ``N`` lights on a Fibonacci spiral over the spherical band between polar angles
+  ``0.5 * alpha_bar`` and ``0.85 * alpha_bar``, uniform in solid angle within the band, so more than
+  half of them lie in its outer (more grazing, lower-JND) half; azimuths advance by the golden angle
+  from a reference direction that is intrinsic to the mesh (towards the vertex's first neighbour,
+  projected on the tangent plane), so that rotating the mesh rotates the lights with it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .display import Camera
+
+#: Camera-space directions of the named camera-relative lights.
+CAMERA_LIGHTS: dict[str, tuple[float, float, float]] = {
+    "front": (0.0, 0.0, 1.0),
+    "top-left": (-1.0 / np.sqrt(3.0), 1.0 / np.sqrt(3.0), 1.0 / np.sqrt(3.0)),
+}
+
+#: Default number of lights in the light-independent mode.  ``tests/test_jnd_lights.py`` shows that
+#: doubling it changes the median JND by less than 2 %.
+DEFAULT_N_LIGHTS = 64
+#: Band of polar angles, as fractions of ``alpha_bar``, that the independent lights cover.
+POLAR_BAND = (0.5, 0.85)
+#: ``alpha_bar`` below this (radians) is replaced by it (meshJND's fallback).
+MIN_ALPHA_BAR = np.pi / 8
+
+
+def camera_light(name: str, camera: Camera) -> np.ndarray:
+    """Model-space unit direction of the camera-relative light ``name`` (``front`` or ``top-left``)."""
+    if name not in CAMERA_LIGHTS:
+        raise ValueError(f"light={name!r}: expected one of {', '.join(CAMERA_LIGHTS)} or three numbers X,Y,Z")
+    return camera.basis().T @ np.asarray(CAMERA_LIGHTS[name])
+
+
+def model_light(direction) -> np.ndarray:
+    """A fixed model-space light, normalised."""
+    v = np.asarray(direction, dtype=np.float64)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+        raise ValueError(f"light={np.asarray(direction).tolist()!r}: expected a non-zero direction of three finite numbers")
+    return v / np.linalg.norm(v)
+
+
+def parse_light(spec: str) -> str | np.ndarray:
+    """Parse a CLI light spec: ``front``, ``top-left``, ``independent`` or ``X,Y,Z`` (model space)."""
+    spec = spec.strip()
+    if spec in CAMERA_LIGHTS or spec == "independent":
+        return spec
+    parts = spec.split(",")
+    if len(parts) == 3:
+        try:
+            return model_light([float(p) for p in parts])
+        except ValueError:
+            pass
+    raise ValueError(f"light={spec!r}: expected front, top-left, independent or three numbers X,Y,Z")
+
+
+def resolve_light(spec, camera: Camera) -> np.ndarray:
+    """Model-space unit light for ``spec``: a camera-relative name or a model-space vector."""
+    if isinstance(spec, str):
+        return camera_light(spec, camera)
+    return model_light(spec)
+
+
+@dataclass(frozen=True)
+class IndependentLights:
+    """The light-independent sampling pattern (see the module docstring).
+
+    Attributes
+    ----------
+    polar_fraction : (N,) float64
+        Polar angle of each light as a fraction of the vertex's ``alpha_bar``.
+    azimuth_rad : (N,) float64
+        Azimuth of each light from the vertex's reference tangent direction.
+    """
+
+    polar_fraction: np.ndarray
+    azimuth_rad: np.ndarray
+
+    @classmethod
+    def spiral(cls, n_lights: int = DEFAULT_N_LIGHTS, band: tuple[float, float] = POLAR_BAND) -> "IndependentLights":
+        if int(n_lights) != n_lights or n_lights < 1:
+            raise ValueError(f"n_lights={n_lights!r}: must be a positive integer")
+        lo, hi = band
+        if not (0.0 <= lo < hi <= 1.0):
+            raise ValueError(f"band={band!r}: must satisfy 0 <= lo < hi <= 1 (fractions of alpha_bar)")
+        n = int(n_lights)
+        k = np.arange(n)
+        # Uniform in solid angle: cos(polar) evenly spaced over the band.  The band is defined
+        # relative to alpha_bar; the spacing is done on a reference alpha_bar of pi/2 and the
+        # fraction kept, so the pattern is the same for every vertex.
+        cos_hi, cos_lo = np.cos(hi * np.pi / 2), np.cos(lo * np.pi / 2)
+        cos_t = cos_lo - (k + 0.5) / n * (cos_lo - cos_hi)
+        polar_fraction = np.arccos(cos_t) / (np.pi / 2)
+        golden = np.pi * (3.0 - np.sqrt(5.0))
+        return cls(polar_fraction=polar_fraction, azimuth_rad=np.mod(k * golden, 2 * np.pi))
+
+    @property
+    def n_lights(self) -> int:
+        return int(self.polar_fraction.shape[0])
+
+
+def tangent_frames(normals, reference) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal tangent axes ``(t1, t2)`` ((n, 3) each) with ``t1`` along ``reference`` projected on the tangent plane.
+
+    Where the projection vanishes, any direction orthogonal to the normal is used.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    t1 = r - np.sum(r * n, axis=-1, keepdims=True) * n
+    norm = np.linalg.norm(t1, axis=-1)
+    bad = norm <= 1e-12 * np.maximum(np.linalg.norm(r, axis=-1), 1e-300)
+    if np.any(bad):
+        helper = np.where(np.abs(n[bad, 0:1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        t1[bad] = helper - np.sum(helper * n[bad], axis=-1, keepdims=True) * n[bad]
+        norm[bad] = np.linalg.norm(t1[bad], axis=-1)
+    t1 = t1 / norm[:, None]
+    t2 = np.cross(n, t1)
+    return t1, t2

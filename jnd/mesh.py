@@ -1,0 +1,332 @@
+"""Reading and validating triangle meshes: OBJ, PLY, OFF and STL.
+
+Results of the JND model are indexed like the vertices of the input *file*.  trimesh does not keep
+that indexing for every format (for OBJ it drops vertices no face references and splits vertices
+at texture seams), so OBJ files are parsed here; PLY, OFF and STL go through trimesh with
+``process=False``, which keeps the file's vertices as they are.  PLY files that store their faces as
+triangle strips (``element tristrips``), which trimesh reads as zero faces, are converted here.
+
+Polygons are triangulated as fans around their first corner.  Every failure is a one-line
+:class:`~jnd.errors.MeshError` naming the file and what was expected.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MeshError
+
+SUPPORTED_SUFFIXES = (".obj", ".ply", ".off", ".stl")
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh as read from a file.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64, model units
+        In the file's order, including vertices that no face references.
+    faces : (m, 3) int64
+        Triangles, indices into ``vertices``; polygons of the file are fan-triangulated.
+    source : str
+        Where the mesh came from (a path, or a description for generated meshes).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    source: str = "<array>"
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        f = np.ascontiguousarray(self.faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise MeshError(f"{self.source}: vertices must be an (n, 3) array, got shape {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise MeshError(f"{self.source}: faces must be an (m, 3) array of triangles, got shape {f.shape}")
+        v.setflags(write=False)
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    def bounds(self) -> np.ndarray:
+        """(2, 3) bounding box of the referenced vertices."""
+        used = self.vertices[np.unique(self.faces)] if self.n_faces else self.vertices
+        return np.stack([used.min(axis=0), used.max(axis=0)])
+
+    def diagonal(self) -> float:
+        """Length of the bounding-box diagonal, model units."""
+        b = self.bounds()
+        return float(np.linalg.norm(b[1] - b[0]))
+
+    def with_vertices(self, vertices) -> "Mesh":
+        """The same connectivity with new vertex positions."""
+        return Mesh(vertices, self.faces, self.source)
+
+
+def validate(mesh: Mesh) -> Mesh:
+    """Check that a mesh can be used: vertices, faces, finite coordinates, indices in range.
+
+    Raises
+    ------
+    MeshError
+        With a one-line message naming the source and the problem.
+    """
+    src = mesh.source
+    if mesh.n_vertices == 0:
+        raise MeshError(f"{src}: the mesh has no vertices")
+    if mesh.n_faces == 0:
+        raise MeshError(f"{src}: the mesh has no faces (a triangle mesh is expected; "
+                        "check the file's format, e.g. tab-separated or triangle-strip files)")
+    bad = ~np.all(np.isfinite(mesh.vertices), axis=1)
+    if np.any(bad):
+        first = int(np.flatnonzero(bad)[0])
+        raise MeshError(f"{src}: {int(bad.sum())} vertices have NaN or infinite coordinates "
+                        f"(first: vertex {first} = {mesh.vertices[first].tolist()})")
+    lo, hi = int(mesh.faces.min()), int(mesh.faces.max())
+    if lo < 0 or hi >= mesh.n_vertices:
+        raise MeshError(f"{src}: face indices must be in [0, {mesh.n_vertices - 1}], found {lo if lo < 0 else hi}")
+    return mesh
+
+
+def load_mesh(path) -> Mesh:
+    """Read and validate a triangle mesh (OBJ, PLY, OFF or STL)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (expected {', '.join(SUPPORTED_SUFFIXES)})")
+    if not path.is_file():
+        raise MeshError(f"{path}: no such mesh file")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MeshError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not data.strip():
+        raise MeshError(f"{path}: the file is empty")
+    if suffix == ".obj":
+        vertices, faces = _read_obj(data, path)
+    elif suffix == ".ply" and _ply_has_tristrips(data):
+        vertices, faces = _read_ply_tristrips(data, path)
+    elif suffix == ".off":
+        vertices, faces = _read_off(data, path)
+    else:
+        vertices, faces = _read_with_trimesh(data, suffix, path)
+    return validate(Mesh(vertices, faces, str(path)))
+
+
+# --------------------------------------------------------------------------- polygons
+
+
+def _fan(polygons: list[list[int]]) -> np.ndarray:
+    """Fan-triangulate polygons given as index lists (>= 3 corners each)."""
+    tris = [(p[0], p[i], p[i + 1]) for p in polygons for i in range(1, len(p) - 1)]
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- OBJ
+
+
+def _read_obj(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    text = data.decode("utf-8", errors="replace")
+    coords: list[str] = []
+    polygons: list[list[int]] = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()  # any whitespace, tabs included
+        key = parts[0]
+        if key == "v":
+            if len(parts) < 4:
+                raise MeshError(f"{path}:{lineno}: vertex line needs three coordinates, got {raw.strip()!r}")
+            coords.append(" ".join(parts[1:4]))
+        elif key == "f":
+            if len(parts) < 4:
+                raise MeshError(f"{path}:{lineno}: face line needs at least three corners, got {raw.strip()!r}")
+            n_v = len(coords)
+            poly = []
+            for corner in parts[1:]:
+                token = corner.split("/", 1)[0]
+                try:
+                    idx = int(token)
+                except ValueError:
+                    raise MeshError(f"{path}:{lineno}: face corner {corner!r} is not a vertex index") from None
+                if idx == 0:
+                    raise MeshError(f"{path}:{lineno}: face index 0 is invalid (OBJ indices start at 1)")
+                poly.append(idx - 1 if idx > 0 else n_v + idx)
+            polygons.append(poly)
+    try:
+        vertices = np.array(" ".join(coords).split(), dtype=np.float64).reshape(-1, 3) if coords else np.zeros((0, 3))
+    except ValueError:
+        raise MeshError(f"{path}: a vertex coordinate is not a number") from None
+    return vertices, _fan(polygons)
+
+
+# --------------------------------------------------------------------------- OFF
+
+
+def _read_off(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Plain OFF, one vertex or face per line; values after a face's indices (colours) are ignored."""
+    text = data.decode("utf-8", errors="replace")
+    words = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
+    words = [w for w in words if w]
+    if not words or not words[0][0].upper().startswith("OFF"):
+        raise MeshError(f"{path}: not an OFF file (the first word must be OFF)")
+    if words[0][0].upper() != "OFF":
+        raise MeshError(f"{path}: only plain OFF is supported, not {words[0][0]!r}")
+    # The counts follow "OFF" on the same line or on the next one.
+    counts, body = (words[0][1:], words[1:]) if len(words[0]) > 1 else (words[1] if len(words) > 1 else [], words[2:])
+    try:
+        nv, nf = int(counts[0]), int(counts[1])
+        vertices = np.array([w[:3] for w in body[:nv]], dtype=np.float64)
+        polygons = [[int(x) for x in w[1:1 + int(w[0])]] for w in body[nv:nv + nf]]
+        if vertices.shape != (nv, 3) or len(polygons) != nf or any(len(p) < 3 for p in polygons):
+            raise ValueError
+    except (IndexError, ValueError):
+        raise MeshError(f"{path}: malformed OFF file (counts, vertices or faces do not match the header)") from None
+    return vertices, _fan(polygons)
+
+
+# --------------------------------------------------------------------------- PLY with triangle strips
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _ply_header(data: bytes, path: Path) -> tuple[list[str], int]:
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshError(f"{path}: not a PLY file (missing 'ply' magic or 'end_header')")
+    nl = data.find(b"\n", end)
+    header = data[:end].decode("ascii", errors="replace").splitlines()
+    return [h.strip() for h in header], (nl + 1 if nl >= 0 else len(data))
+
+
+def _ply_has_tristrips(data: bytes) -> bool:
+    end = data.find(b"end_header")
+    return end >= 0 and re.search(rb"^element\s+tristrips\b", data[:end], re.M) is not None
+
+
+def _read_ply_tristrips(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a PLY whose faces are triangle strips (``-1`` separates strips) into triangles."""
+    header, body_start = _ply_header(data, path)
+    fmt = next((h.split()[1] for h in header if h.startswith("format")), None)
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise MeshError(f"{path}: unknown PLY format {fmt!r}")
+    elements: list[tuple[str, int, list[list[str]]]] = []
+    for h in header:
+        w = h.split()
+        if w[:1] == ["element"]:
+            elements.append((w[1], int(w[2]), []))
+        elif w[:1] == ["property"] and elements:
+            elements[-1][2].append(w[1:])
+    vertices = None
+    strips = None
+    if fmt == "ascii":
+        words = data[body_start:].decode("ascii", errors="replace").split()
+        pos = 0
+        for name, count, props in elements:
+            rows = []
+            for _ in range(count):
+                row = []
+                for prop in props:
+                    if prop[0] == "list":
+                        k = int(words[pos])
+                        row.append([float(x) for x in words[pos + 1:pos + 1 + k]])
+                        pos += 1 + k
+                    else:
+                        row.append(float(words[pos]))
+                        pos += 1
+                rows.append(row)
+            if name == "vertex":
+                idx = [i for i, p in enumerate(props) if p[-1] in ("x", "y", "z")]
+                vertices = np.array([[r[i] for i in idx] for r in rows], dtype=np.float64)
+            elif name == "tristrips":
+                strips = np.array([x for r in rows for x in (r[0] + [-1])], dtype=np.int64)
+    else:
+        endian = "<" if fmt == "binary_little_endian" else ">"
+        pos = body_start
+        for name, count, props in elements:
+            if any(p[0] == "list" for p in props):
+                if len(props) != 1:
+                    raise MeshError(f"{path}: PLY element {name!r} mixes list and scalar properties")
+                _, count_t, item_t, _ = props[0]
+                ct = np.dtype(endian + _PLY_TYPES[count_t])
+                it = np.dtype(endian + _PLY_TYPES[item_t])
+                items = []
+                for _ in range(count):
+                    k = int(np.frombuffer(data, ct, 1, pos)[0])
+                    pos += ct.itemsize
+                    items.append(np.frombuffer(data, it, k, pos))
+                    pos += k * it.itemsize
+                if name == "tristrips":
+                    strips = np.concatenate([np.append(s.astype(np.int64), -1) for s in items]) if items else np.zeros(0, np.int64)
+            else:
+                dt = np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in props])
+                arr = np.frombuffer(data, dt, count, pos)
+                pos += count * dt.itemsize
+                if name == "vertex":
+                    vertices = np.stack([arr["x"], arr["y"], arr["z"]], axis=1).astype(np.float64)
+    if vertices is None or strips is None:
+        raise MeshError(f"{path}: PLY triangle-strip file without a vertex or tristrips element")
+    return vertices, _strips_to_triangles(strips)
+
+
+def _strips_to_triangles(strips: np.ndarray) -> np.ndarray:
+    """Triangle strips (indices, ``-1`` between strips) to triangles with alternating winding.
+
+    In a strip ``s``, triangle ``i`` is ``(s[i], s[i+1], s[i+2])`` for even ``i`` and
+    ``(s[i+1], s[i], s[i+2])`` for odd ``i`` so that all keep the orientation of the first.
+    Triangles with a repeated index (the "swap" degenerates some exporters use) are dropped.
+    """
+    ends = np.flatnonzero(strips < 0)
+    starts = np.concatenate([[0], ends[:-1] + 1]) if ends.size else np.array([0])
+    if not ends.size:
+        ends = np.array([strips.size])
+    tris = []
+    for s0, e in zip(starts, ends):
+        s = strips[s0:e]
+        if s.size < 3:
+            continue
+        i = np.arange(s.size - 2)
+        a, b, c = s[i], s[i + 1], s[i + 2]
+        odd = (i % 2) == 1
+        t = np.stack([np.where(odd, b, a), np.where(odd, a, b), c], axis=1)
+        tris.append(t)
+    if not tris:
+        return np.zeros((0, 3), dtype=np.int64)
+    t = np.concatenate(tris)
+    keep = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
+    return t[keep]
+
+
+# --------------------------------------------------------------------------- trimesh (PLY, STL)
+
+
+def _read_with_trimesh(data: bytes, suffix: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import io
+
+    import trimesh
+
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=suffix[1:], process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise MeshError(f"{path}: cannot parse as {suffix[1:].upper()} ({type(exc).__name__}: {exc})") from None
+    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    return vertices, faces
