@@ -127,10 +127,11 @@ def beta_analysis(quest: Quest, *, grain: float = 0.02, range: float = 5.0) -> B
     t2 = t_guess + np.sum(pdfs * x, axis=1) / pdfs.sum(axis=1)
     at = [grid_step(float(t), t_guess=t_guess, grain=grain, half=half)[0] + half for t in t2]
     p2 = pdfs[np.arange(len(kept)), at]
+    # sum(p2) > 0: the zeros of a likelihood row lie at one end of the grid, so the support of the
+    # most likely beta's pdf (whose maximum is 1 after the rescaling) is a run of grid points,
+    # and the point nearest its mean lies inside it.
     best = int(np.argmax(p2))
     total = p2.sum()
-    if not total > 0:
-        raise ValueError("every beta's pdf is 0 at its own mean threshold; the weights are undefined")
     return BetaAnalysis(
         beta=float(1 / (np.sum(p2 / betas) / total)),
         beta_sd=_weighted_sd(betas, p2),

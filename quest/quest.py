@@ -233,7 +233,10 @@ class Quest:
         -------
         float, log10 intensity
             Linear interpolation of the cumulative pdf over the grid points with nonzero
-            probability; clamped to the first/last such point.
+            probability; clamped to the first/last such point.  As in Psychtoolbox the cumulative
+            sum up to and including a grid point is placed *at* that point, so the result sits
+            about half a grain below the continuous quantile (the median of a symmetric pdf is
+            ``centre - grain/2``).
         """
         if q is None:
             q = self.quantile_order
