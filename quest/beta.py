@@ -12,7 +12,8 @@ QUEST-placed trials barely constrain beta (Psychtoolbox's own warning, DESIGN.md
 Departure from Psychtoolbox: its unnormalised pdfs underflow after about 1000 trials (it then
 drops betas "because they had zero probability").  We divide all 16 pdfs by one common factor after
 every trial, which leaves every ratio, hence every result, unchanged up to rounding and never
-underflows; a beta is omitted only if its likelihood is exactly 0.
+underflows as a whole; a beta is omitted only if its likelihood is 0 or below ~1e-308 of the most
+likely beta's (its weight would round to 0 anyway).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class BetaAnalysis:
     weights : tuple of float
         Their normalised weights (sum 1).
     omitted_betas : tuple of float
-        Betas dropped because the answers have probability 0 under them.
+        Betas dropped because the answers have probability 0 under them (or below ~1e-308 of
+        the most likely beta's).
     """
 
     beta: float
