@@ -13,7 +13,10 @@ Departure from Psychtoolbox: its unnormalised pdfs underflow after about 1000 tr
 drops betas "because they had zero probability").  We divide all 16 pdfs by one common factor after
 every trial, which leaves every ratio, hence every result, unchanged up to rounding and never
 underflows as a whole; a beta is omitted only if its likelihood is 0 or below ~1e-308 of the most
-likely beta's (its weight would round to 0 anyway).
+likely beta's (its weight would round to 0 anyway).  And the trials enter with the intensities the
+run recorded: a trial that was off the run's grid enters at the clamped value, where Psychtoolbox
+(which records the raw intensity) re-clamps the raw one onto the re-analysis grid.  The two agree
+unless the run's grid is narrower than the re-analysis grid and trials fell off it.
 """
 
 from __future__ import annotations

@@ -84,8 +84,10 @@ class Quest:
     --------
     >>> q = Quest(-1.5, 0.5, p_threshold=0.63, beta=3.6, delta=0.01, gamma=0.02)
     >>> x = q.next_intensity()
-    >>> q.update(x, True)  # doctest: +ELLIPSIS
-    -1.5...
+    >>> round(x, 3), q.update(x, True) == x
+    (-1.497, True)
+    >>> round(q.mean(), 3), round(q.sd(), 3)
+    (-1.832, 0.348)
     """
 
     def __init__(
