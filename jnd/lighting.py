@@ -19,11 +19,16 @@ deterministic so that results are reproducible (meshJND draws azimuths from an u
   below, the faces around the vertex, whose contrast is then no longer a property of the surface but
   of the shadow terminator); ``alpha_bar`` falls back to ``pi/8`` where it is below that (very sharp
   vertices), as in meshJND;
-- ``N`` lights on a Fibonacci spiral over the spherical band between polar angles
-  ``0.5 * alpha_bar`` and ``0.85 * alpha_bar``, uniform in solid angle within the band, so more than
-  half of them lie in its outer (more grazing, lower-JND) half; azimuths advance by the golden angle
-  from a reference direction that is intrinsic to the mesh (towards the vertex's first neighbour,
-  projected on the tangent plane), so that rotating the mesh rotates the lights with it.
+- half of the ``N`` lights (rounded up) on the outer ring, polar angle ``0.85 * alpha_bar``, at
+  evenly spaced azimuths: the contrast grows with the polar angle (Eq. 3, ``tan(theta)``), so the
+  least tolerant light is almost always on that ring, and the minimum over a smooth function of the
+  azimuth sampled every ``2 pi / (N/2)`` converges quadratically in the spacing;
+- the other half on a Fibonacci spiral (golden-angle azimuths) over the band of polar angles
+  ``0.5 * alpha_bar`` to ``0.85 * alpha_bar``, uniform in solid angle, for the vertices whose least
+  tolerant light lies inside the band (strong masking);
+- azimuths are measured from a reference direction intrinsic to the mesh (towards the vertex's
+  lowest-index neighbour, projected on the tangent plane), so rotating the mesh rotates the lights
+  with it.
 """
 
 from __future__ import annotations
@@ -102,21 +107,27 @@ class IndependentLights:
 
     @classmethod
     def spiral(cls, n_lights: int = DEFAULT_N_LIGHTS, band: tuple[float, float] = POLAR_BAND) -> "IndependentLights":
+        """Half of the lights on the outer ring, the rest on a Fibonacci spiral over the band."""
         if int(n_lights) != n_lights or n_lights < 1:
             raise ValueError(f"n_lights={n_lights!r}: must be a positive integer")
         lo, hi = band
         if not (0.0 <= lo < hi <= 1.0):
             raise ValueError(f"band={band!r}: must satisfy 0 <= lo < hi <= 1 (fractions of alpha_bar)")
         n = int(n_lights)
-        k = np.arange(n)
-        # Uniform in solid angle: cos(polar) evenly spaced over the band.  The band is defined
-        # relative to alpha_bar; the spacing is done on a reference alpha_bar of pi/2 and the
-        # fraction kept, so the pattern is the same for every vertex.
+        n_ring = (n + 1) // 2
+        n_spiral = n - n_ring
+        ring_polar = np.full(n_ring, hi)
+        ring_azimuth = 2.0 * np.pi * np.arange(n_ring) / n_ring
+        # Spiral: uniform in solid angle over the band (cos of the polar angle evenly spaced, on a
+        # reference alpha_bar of pi/2; the fraction is kept so the pattern is the same for every vertex).
+        k = np.arange(n_spiral)
         cos_hi, cos_lo = np.cos(hi * np.pi / 2), np.cos(lo * np.pi / 2)
-        cos_t = cos_lo - (k + 0.5) / n * (cos_lo - cos_hi)
-        polar_fraction = np.arccos(cos_t) / (np.pi / 2)
+        cos_t = cos_lo - (k + 0.5) / max(n_spiral, 1) * (cos_lo - cos_hi)
+        spiral_polar = np.arccos(cos_t) / (np.pi / 2)
         golden = np.pi * (3.0 - np.sqrt(5.0))
-        return cls(polar_fraction=polar_fraction, azimuth_rad=np.mod(k * golden, 2 * np.pi))
+        spiral_azimuth = np.mod(k * golden + np.pi / max(n_ring, 1), 2 * np.pi)
+        return cls(polar_fraction=np.concatenate([ring_polar, spiral_polar]),
+                   azimuth_rad=np.concatenate([ring_azimuth, spiral_azimuth]))
 
     @property
     def n_lights(self) -> int:

@@ -1,0 +1,245 @@
+"""Mesh topology for the JND model: merged vertices, face pairs, and the pairs each vertex affects.
+
+A *face pair* is two triangles sharing an interior manifold edge (paper §3.1).  We store it as four
+vertex indices ``(e0, e1, a, b)``: face A is ``(e0, e1, a)`` and face B is ``(e1, e0, b)`` in the
+mesh's winding order, so that ``e0 -> e1`` is the shared edge as face A traverses it, and ``a``,
+``b`` are the vertices opposite the shared edge (their distance is one cycle of the pattern, §3.2).
+
+Displacing a vertex changes the pairs it belongs to (paper Fig. 8):
+
+- pairs across the edges *incident* to it (role ``e0`` or ``e1``): both normals change, the
+  frequency does not;
+- pairs across the edges of its 1-ring *opposite* it (role ``a`` or ``b``): one normal changes, and
+  the frequency changes because the vertex is one end of the cycle (Eq. 10).
+
+Choices the paper leaves open, made here:
+
+- Vertices at the same position are merged for adjacency (STL files and meshes with seams store
+  copies), and results are mapped back to every copy.
+- Degenerate faces (area below ``(1e-10 * diagonal)**2 / 2``, or a repeated index after merging)
+  are left out: they have no normal.  Edges of a degenerate face form no pair.
+- Boundary edges (one face), non-manifold edges (more than two faces) and edges whose two faces are
+  inconsistently oriented (both traverse the edge the same way) form no pair: their contrast is
+  undefined or depends on an orientation the file does not give.  Each kind is counted.
+- Vertex normals (the default displacement direction) are area-weighted means of the face normals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .mesh import Mesh
+
+#: Roles of a vertex in a face pair, as stored in :attr:`Topology.vertex_role`.
+ROLE_E0, ROLE_E1, ROLE_A, ROLE_B = 0, 1, 2, 3
+
+
+@dataclass(frozen=True, eq=False)
+class Topology:
+    """Adjacency of a mesh as the JND model needs it (build with :func:`build_topology`).
+
+    Attributes
+    ----------
+    positions : (nu, 3) float64
+        Merged vertex positions (referenced vertices only).
+    file_to_merged : (n,) int64
+        For every vertex of the input file, its merged index, or -1 if no face references it.
+    faces : (m, 3) int64
+        Non-degenerate faces, merged indices.
+    face_normals : (m, 3) float64
+        Unit normals of ``faces`` (right-hand rule on the winding).
+    pairs : (p, 4) int64
+        Face pairs ``(e0, e1, a, b)``.
+    vertex_normals : (nu, 3) float64
+        Area-weighted vertex normals; ``(0, 0, 0)`` for a vertex with no non-degenerate face.
+    vertex_ptr, vertex_pair, vertex_role : int64 arrays
+        CSR lists: the pairs affected by merged vertex ``v`` are
+        ``vertex_pair[vertex_ptr[v]:vertex_ptr[v+1]]`` with the vertex's role in each.
+    alpha_bar : (nu,) float64, radians
+        ``pi/2 -`` the mean angle between the vertex normal and its faces' normals (light-independent mode).
+    reference_neighbour : (nu,) int64
+        A neighbour of each vertex (lowest merged index), -1 if none; it fixes the azimuth origin of
+        the light-independent lights and the tangent directions, intrinsically to the mesh.
+    counts : dict of int
+        ``unreferenced_vertices``, ``merged_vertices``, ``degenerate_faces``, ``boundary_edges``,
+        ``nonmanifold_edges``, ``inconsistent_edges``, ``folded_pairs``, ``pairs``.
+    """
+
+    positions: np.ndarray
+    file_to_merged: np.ndarray
+    faces: np.ndarray
+    face_normals: np.ndarray
+    pairs: np.ndarray
+    vertex_normals: np.ndarray
+    vertex_ptr: np.ndarray
+    vertex_pair: np.ndarray
+    vertex_role: np.ndarray
+    alpha_bar: np.ndarray
+    reference_neighbour: np.ndarray
+    counts: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.pairs.shape[0])
+
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.positions.max(axis=0) - self.positions.min(axis=0)))
+
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.positions.min(axis=0), self.positions.max(axis=0)])
+
+    def pair_normals(self, positions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Unit normals ``(nA, nB)`` of every pair's two faces ((p, 3) each), for ``positions`` (default: the mesh's)."""
+        pos = self.positions if positions is None else positions
+        e0, e1, a, b = (pos[self.pairs[:, i]] for i in range(4))
+        na = np.cross(e1 - e0, a - e0)
+        nb = np.cross(e0 - e1, b - e1)
+        return _normalise(na), _normalise(nb)
+
+    def to_file_order(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
+        """Map per-merged-vertex values (nu, ...) to the input file's vertices (n, ...); unreferenced get ``fill``."""
+        values = np.asarray(values)
+        out = np.full((self.file_to_merged.shape[0],) + values.shape[1:], fill, dtype=np.result_type(values, type(fill)))
+        ok = self.file_to_merged >= 0
+        out[ok] = values[self.file_to_merged[ok]]
+        return out
+
+    def summary(self) -> str:
+        c = self.counts
+        parts = [f"{self.n_vertices} vertices", f"{c['pairs']} face pairs"]
+        for key, label in (
+            ("unreferenced_vertices", "unreferenced vertices (NaN)"),
+            ("merged_vertices", "duplicate vertices merged"),
+            ("degenerate_faces", "degenerate faces skipped"),
+            ("boundary_edges", "boundary edges"),
+            ("nonmanifold_edges", "non-manifold edges skipped"),
+            ("inconsistent_edges", "inconsistently oriented edges skipped"),
+            ("folded_pairs", "folded face pairs skipped"),
+        ):
+            if c.get(key):
+                parts.append(f"{c[key]} {label}")
+        return ", ".join(parts)
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, v / n, 0.0)
+
+
+def build_topology(mesh: Mesh) -> Topology:
+    """Merge duplicate vertices, drop degenerate faces, and build the face pairs and vertex incidence."""
+    verts = mesh.vertices
+    faces = mesh.faces
+    n_file = verts.shape[0]
+
+    # Merge referenced vertices that share a position.
+    referenced = np.zeros(n_file, dtype=bool)
+    referenced[faces.ravel()] = True
+    ref_ids = np.flatnonzero(referenced)
+    uniq, inverse = np.unique(verts[ref_ids], axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    file_to_merged = np.full(n_file, -1, dtype=np.int64)
+    file_to_merged[ref_ids] = inverse
+    positions = np.ascontiguousarray(uniq, dtype=np.float64)
+    nu = positions.shape[0]
+    mfaces = file_to_merged[faces]
+
+    # Degenerate faces.
+    diag = float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))) if nu else 0.0
+    p0, p1, p2 = positions[mfaces[:, 0]], positions[mfaces[:, 1]], positions[mfaces[:, 2]]
+    cross = np.cross(p1 - p0, p2 - p0)
+    double_area = np.linalg.norm(cross, axis=1)
+    repeated = (mfaces[:, 0] == mfaces[:, 1]) | (mfaces[:, 1] == mfaces[:, 2]) | (mfaces[:, 0] == mfaces[:, 2])
+    degenerate = repeated | (double_area <= (1e-10 * diag) ** 2)
+    good = ~degenerate
+    gfaces = mfaces[good]
+    gcross = cross[good]
+    garea2 = double_area[good]
+    face_normals = gcross / garea2[:, None]
+    m = gfaces.shape[0]
+
+    # Half-edges u -> v with the opposite corner w, for every good face.
+    u = gfaces[:, [0, 1, 2]].ravel()
+    v = gfaces[:, [1, 2, 0]].ravel()
+    w = gfaces[:, [2, 0, 1]].ravel()
+    hface = np.repeat(np.arange(m), 3)
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    key = lo * np.int64(nu) + hi
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    _, start, count = np.unique(key_s, return_index=True, return_counts=True)
+
+    # Edges of degenerate faces: they form no pair and make their neighbour's edge a boundary.
+    boundary_edges = int(np.sum(count == 1))
+    nonmanifold_edges = int(np.sum(count > 2))
+    two = start[count == 2]
+    h1, h2 = order[two], order[two + 1]
+    consistent = (u[h1] == v[h2]) & (v[h1] == u[h2])
+    inconsistent_edges = int(np.sum(~consistent))
+    h1, h2 = h1[consistent], h2[consistent]
+    pairs = np.stack([u[h1], v[h1], w[h1], w[h2]], axis=1)
+    folded = pairs[:, 2] == pairs[:, 3]
+    folded_pairs = int(folded.sum())
+    pairs = np.ascontiguousarray(pairs[~folded])
+
+    # Vertex -> pairs incidence (each pair affects its four vertices).
+    n_pairs = pairs.shape[0]
+    inc_vertex = pairs.T.ravel()  # role-major: all e0, then e1, a, b
+    inc_pair = np.tile(np.arange(n_pairs, dtype=np.int64), 4)
+    inc_role = np.repeat(np.arange(4, dtype=np.int64), n_pairs)
+    order_v = np.argsort(inc_vertex, kind="stable")
+    vertex_pair = np.ascontiguousarray(inc_pair[order_v])
+    vertex_role = np.ascontiguousarray(inc_role[order_v])
+    vertex_ptr = np.zeros(nu + 1, dtype=np.int64)
+    np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
+
+    # Area-weighted vertex normals and alpha_bar.
+    acc = np.zeros((nu, 3))
+    for k in range(3):
+        np.add.at(acc, gfaces[:, k], gcross)
+    vertex_normals = _normalise(acc)
+    corner_v = gfaces.ravel()
+    corner_f = np.repeat(np.arange(m), 3)
+    cosang = np.clip(np.sum(vertex_normals[corner_v] * face_normals[corner_f], axis=1), -1.0, 1.0)
+    ang_sum = np.bincount(corner_v, weights=np.arccos(cosang), minlength=nu)
+    deg = np.bincount(corner_v, minlength=nu)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha_bar = np.where(deg > 0, np.pi / 2 - ang_sum / np.maximum(deg, 1), np.pi / 2)
+
+    # Lowest-index neighbour of each vertex.
+    ref = np.full(nu, np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(ref, u, v)
+    np.minimum.at(ref, v, u)
+    ref[ref == np.iinfo(np.int64).max] = -1
+
+    counts = {
+        "unreferenced_vertices": int(n_file - ref_ids.size),
+        "merged_vertices": int(ref_ids.size - nu),
+        "degenerate_faces": int(degenerate.sum()),
+        "boundary_edges": boundary_edges,
+        "nonmanifold_edges": nonmanifold_edges,
+        "inconsistent_edges": inconsistent_edges,
+        "folded_pairs": folded_pairs,
+        "pairs": int(n_pairs),
+    }
+    return Topology(
+        positions=positions,
+        file_to_merged=file_to_merged,
+        faces=gfaces,
+        face_normals=face_normals,
+        pairs=pairs,
+        vertex_normals=vertex_normals,
+        vertex_ptr=vertex_ptr,
+        vertex_pair=vertex_pair,
+        vertex_role=vertex_role,
+        alpha_bar=alpha_bar,
+        reference_neighbour=ref,
+        counts=counts,
+    )
