@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from functools import cached_property
 
 from quest.weibull import PsychometricTable, psychometric_table
@@ -67,6 +67,7 @@ class QuestParams:
 
     t_guess: float
     t_guess_sd: float
+    _: KW_ONLY
     p_threshold: float
     beta: float
     delta: float

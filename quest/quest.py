@@ -395,14 +395,16 @@ class Quest:
             raise ValueError(
                 f"keys={sorted(data)!r}: must be exactly {sorted(expected)!r}"
             )
-        params = data["params"]
+        params, trials = data["params"], data["trials"]
         if not isinstance(params, dict):
             raise ValueError(f"params={params!r}: must be a dict")
+        if not isinstance(trials, list):
+            raise ValueError(f"trials={trials!r}: must be a list of [intensity, response] pairs")
         try:
             quest = cls.from_params(QuestParams(**params))
         except TypeError as exc:
             raise ValueError(f"params: {exc}") from None
-        quest._replay(data["trials"])
+        quest._replay(trials)
         return quest
 
     # ------------------------------------------------------------------ dunder

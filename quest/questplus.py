@@ -368,9 +368,13 @@ class QuestPlus:
         expected = {"schema_version", "type", "settings", "trials"}
         if set(data) != expected:
             raise ValueError(f"keys={sorted(data)!r}: must be exactly {sorted(expected)!r}")
-        settings = dict(data["settings"])
+        settings, trials = data["settings"], data["trials"]
+        if not isinstance(settings, dict):
+            raise ValueError(f"settings={settings!r}: must be a dict")
+        if not isinstance(trials, list):
+            raise ValueError(f"trials={trials!r}: must be a list of [stimulus, response] pairs")
         try:
-            return cls.replay(data["trials"], **settings)
+            return cls.replay(trials, **settings)
         except TypeError as exc:
             raise ValueError(f"settings: {exc}") from None
 

@@ -283,7 +283,7 @@ def test_to_dict_from_dict_round_trip_through_json(rng):
 
 
 def test_from_params_and_equality():
-    p = QuestParams(-1.0, 0.5, 0.63, 3.6, 0.01, 0.02)
+    p = QuestParams(-1.0, 0.5, p_threshold=0.63, beta=3.6, delta=0.01, gamma=0.02)
     a, b = Quest.from_params(p), Quest(-1.0, 0.5, p_threshold=0.63, beta=3.6, delta=0.01, gamma=0.02)
     assert a == b
     b.update(-1.0, 1)
@@ -319,6 +319,7 @@ def test_from_params_rejects_other_types():
         (lambda d: d.update(type="quest.QuestPlus"), r"type='quest.QuestPlus': must be 'quest.Quest'"),
         (lambda d: d.update(extra=1), r"keys=.*: must be exactly"),
         (lambda d: d.update(params=[1, 2]), r"params=\[1, 2\]: must be a dict"),
+        (lambda d: d.update(trials=None), r"trials=None: must be a list of \[intensity, response\] pairs"),
         (lambda d: d["params"].update(slope=3.0), r"params: .*slope"),
         (lambda d: d["params"].update(beta=0.0), r"beta=0.0: must be > 0"),
         (lambda d: d.update(trials=[[-1.0, 1], [-1.0]]), r"trials\[1\]=\[-1.0\]: must be an \(intensity, response\) pair"),
@@ -396,7 +397,7 @@ def test_params_validation_flat_table():
 
 
 def test_params_are_frozen_and_coerced():
-    p = QuestParams(-1, 1, 0.63, 4, 0, 0.02, grain=0.01, range=5)
+    p = QuestParams(-1, 1, p_threshold=0.63, beta=4, delta=0, gamma=0.02, grain=0.01, range=5)
     assert isinstance(p.t_guess, float) and isinstance(p.range, float)
     with pytest.raises(AttributeError):
         p.beta = 2.0  # type: ignore[misc]

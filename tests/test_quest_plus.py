@@ -300,6 +300,8 @@ def test_name_validation():
         (lambda d: d.update(type="quest.Quest"), r"type='quest.Quest': must be 'quest.QuestPlus'"),
         (lambda d: d.pop("trials"), r"keys=.*: must be exactly"),
         (lambda d: d["settings"].update(bogus=1), r"settings: .*bogus"),
+        (lambda d: d.update(settings=[]), r"settings=\[\]: must be a dict"),
+        (lambda d: d.update(trials="none"), r"trials='none': must be a list of \[stimulus, response\] pairs"),
         (lambda d: d.update(trials=[[-1.5]]), r"trials\[0\]=\[-1.5\]: must be a \(stimulus, response\) pair"),
     ],
 )

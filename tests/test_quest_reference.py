@@ -245,4 +245,4 @@ def test_prior_moments_and_grid_size():
 )
 def test_dim_is_range_over_grain_rounded_up_to_even(range_, grain, dim):
     # QuestCreate: dim = range/grain; dim = 2*ceil(dim/2).  e.g. 5.01/0.02 = 250.5 -> 2*ceil(125.25) = 252.
-    assert QuestParams(0.0, 1.0, 0.63, 3.6, 0.01, 0.02, grain=grain, range=range_).dim == dim
+    assert QuestParams(0.0, 1.0, p_threshold=0.63, beta=3.6, delta=0.01, gamma=0.02, grain=grain, range=range_).dim == dim
