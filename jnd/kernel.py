@@ -43,7 +43,7 @@ than one step in two.  It needs about 4 evaluations per vertex instead of about 
 
 Flags (bit field): ``FLAG_AT_BOUND`` the displacement is invisible even at ``upper`` (the bound is
 returned); ``FLAG_NOT_CONVERGED`` the visibility jumps across the band ``th +- precision`` (the
-bracket shrank below ``1e-12 * upper`` without landing in it; the visible end is returned);
+bracket shrank below ``1e-10`` of its upper end without landing in it; the visible end is returned);
 ``FLAG_NO_PAIRS`` the vertex affects no face pair (the bound is returned).
 """
 
@@ -261,16 +261,17 @@ def _search_one(v, dirs, lights, quad, role, sign0, sens0, c0, floor0, t0, view,
             # Algorithm 1 exactly: first the upper bound, then midpoints.
             d = hi if x_hi < 0.0 else lo + (hi - lo) / 2.0
         elif x_hi < 0.0:
-            # Upper end not evaluated yet: probe small, then extrapolate linearly from the lower end.
+            # Upper end not evaluated yet: probe small, then extrapolate linearly from the lower end,
+            # at least doubling the step after each undershoot (a plateau must not stall the search).
             if lo == 0.0:
                 d = upper * 1e-3
             elif x_lo > 0.0:
-                d = min(lo * x_target / x_lo, upper)
+                growth = 2.0 ** (repeat - 1) if repeat > 1 else 1.0
+                d = min(max(lo * x_target / x_lo, lo * growth), upper)
             else:
                 d = min(lo * 100.0, upper)
         elif repeat >= 2:
             d = np.sqrt(lo * hi) if (lo > 0.0 and hi > 4.0 * lo) else lo + (hi - lo) / 2.0
-            repeat = 0
         elif lo == 0.0 or x_lo <= 0.0:
             d = hi * x_target / x_hi
             if not (lo < d < hi):
@@ -297,9 +298,17 @@ def _search_one(v, dirs, lights, quad, role, sign0, sens0, c0, floor0, t0, view,
             side = -1
         repeat = repeat + 1 if side == last_side else 1
         last_side = side
-        if x_hi >= 0.0 and hi - lo <= 1e-12 * upper:
+        if x_hi >= 0.0 and hi - lo <= 1e-10 * hi:
             break
-    return hi, _probability(max(x_hi, 0.0), beta), FLAG_NOT_CONVERGED, n_evals
+    if x_hi < 0.0:  # out of evaluations before the upper end was tried: Algorithm 1's first test
+        x_hi = _ratio(upper, v, dirs, lights, quad, role, sign0, sens0, c0, floor0, t0, view, cam, model)
+        p_hi = _probability(x_hi, beta)
+        n_evals += 1
+        if p_hi < th - precision:
+            return upper, p_hi, FLAG_AT_BOUND, n_evals
+        if abs(p_hi - th) <= precision:
+            return upper, p_hi, 0, n_evals
+    return hi, _probability(x_hi, beta), FLAG_NOT_CONVERGED, n_evals
 
 
 @numba.njit(parallel=True, cache=True)

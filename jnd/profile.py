@@ -279,7 +279,7 @@ class Profiler:
         out_d[ok], out_p[ok], out_f[ok], out_e[ok] = d[back], p[back], flags[back], evals[back]
         settings = self._settings(
             direction=direction if isinstance(direction, str) else "field",
-            n_tangent=int(n_tangent) if direction == "tangent" else None,
+            n_tangent=int(n_tangent) if isinstance(direction, str) and direction == "tangent" else None,
             seed=seed,
             light=light if isinstance(light, str) else [float(x) for x in np.ravel(light)],
             light_model=None if independent else fixed[0].tolist(),

@@ -143,8 +143,14 @@ def build_topology(mesh: Mesh) -> Topology:
     referenced = np.zeros(n_file, dtype=bool)
     referenced[faces.ravel()] = True
     ref_ids = np.flatnonzero(referenced)
-    uniq, inverse = np.unique(verts[ref_ids], axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    uniq, first, inverse = np.unique(verts[ref_ids], axis=0, return_index=True, return_inverse=True)
+    # Number merged vertices in the order of their first copy in the file, so that a mesh without
+    # duplicates or unreferenced vertices keeps its own indices.
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    uniq = uniq[order]
+    inverse = rank[inverse.reshape(-1)]
     file_to_merged = np.full(n_file, -1, dtype=np.int64)
     file_to_merged[ref_ids] = inverse
     positions = np.ascontiguousarray(uniq, dtype=np.float64)
