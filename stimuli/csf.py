@@ -236,6 +236,8 @@ def csf_stimulus(
     -------
     CSFStimulus
     """
+    frequency_cpd, contrast = float(frequency_cpd), float(contrast)
+    tilt_deg, light_polar_deg, extent_deg = float(tilt_deg), float(light_polar_deg), float(extent_deg)
     if not np.isfinite(frequency_cpd) or frequency_cpd <= 0:
         raise ValueError(f"frequency_cpd={frequency_cpd!r}: must be finite and > 0")
     if frequency_cpd > display.nyquist_cpd:

@@ -209,6 +209,7 @@ def masking_stimulus(
     -------
     MaskingStimulus
     """
+    mask_contrast, delta_contrast, frequency_cpd = float(mask_contrast), float(delta_contrast), float(frequency_cpd)
     if not np.isfinite(mask_contrast) or not (0.0 < mask_contrast < 1.0):
         raise ValueError(f"mask_contrast={mask_contrast!r}: must be in (0, 1) (Michelson)")
     if not np.isfinite(delta_contrast) or delta_contrast < 0.0:

@@ -479,52 +479,59 @@ class Renderer:
 
     # ------------------------------------------------------------------ read-back
 
-    def read_linear(self) -> np.ndarray:
-        """Linear light of the last frame before encoding (resolved if multisampled), ``(H, W, 3)`` float32."""
+    def _region(self, region_px) -> tuple[int, int, int, int]:
         w, h = self.size_px
-        a = np.frombuffer(self._linear.read(), dtype=np.float32).reshape(h, w, 4)
+        if region_px is None:
+            return (0, 0, w, h)
+        try:
+            x0, y0, rw, rh = (int(v) for v in region_px)
+        except (TypeError, ValueError):
+            raise ValueError(f"region_px={region_px!r}: expected four integers (x0, y0, width, height)") from None
+        if rw <= 0 or rh <= 0 or x0 < 0 or y0 < 0 or x0 + rw > w or y0 + rh > h:
+            raise ValueError(f"region_px={region_px!r}: must lie inside the {w}x{h} frame")
+        return (x0, y0, rw, rh)
+
+    def read_linear(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Linear light of the last frame before encoding (resolved if multisampled), ``(H, W, 3)`` float32.
+
+        ``region_px = (x0, y0, width, height)`` (window coordinates, y up) reads only that part.
+        """
+        x0, y0, rw, rh = self._region(region_px)
+        fbo = self._resolve_fbo if self._resolve_fbo is not None else self._scene_fbo
+        raw = fbo.read(viewport=(x0, y0, rw, rh), components=4, dtype="f4")
+        a = np.frombuffer(raw, dtype=np.float32).reshape(rh, rw, 4)
         return np.ascontiguousarray(a[::-1, :, :3])
 
-    def read_luminance(self) -> np.ndarray:
+    def read_luminance(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Linear luminance of the last frame before encoding, ``(H, W)`` float32 (the red channel)."""
-        return self.read_linear()[:, :, 0]
+        return np.ascontiguousarray(self.read_linear(region_px=region_px)[:, :, 0])
 
-    def read_encoded(self) -> np.ndarray:
+    def read_encoded(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The output as encoded values in [0, 1] (``code / N`` when quantised), ``(H, W, 3)`` float32.
 
         For a window this reads its back buffer: call it before ``window.swap()``.
         """
-        w, h = self.size_px
-        if self._window is not None:
-            raw = self.ctx.screen.read(viewport=(0, 0, w, h), components=3, dtype="f4")
-            a = np.frombuffer(raw, dtype=np.float32).reshape(h, w, 3)
-        else:
-            a = np.frombuffer(self._output_tex.read(), dtype=self._output_dtype()).reshape(h, w, 4)[:, :, :3]
-            if a.dtype == np.uint8:
-                a = a.astype(np.float32) / 255.0
-            elif a.dtype == np.uint16:
-                a = a.astype(np.float32) / 65535.0
+        x0, y0, rw, rh = self._region(region_px)
+        raw = self._output_fbo.read(viewport=(x0, y0, rw, rh), components=3, dtype="f4")
+        a = np.frombuffer(raw, dtype=np.float32).reshape(rh, rw, 3)
         return np.ascontiguousarray(a[::-1])
 
-    def _output_dtype(self):
-        return {8: np.uint8, 10: np.uint16, None: np.float32}[self.output_bits]
-
-    def read_codes(self) -> np.ndarray:
+    def read_codes(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Display codes of the output, ``(H, W, 3)`` uint16 (0..255 or 0..1023)."""
         if self.output_bits is None:
             raise ValueError("read_codes: the output is unquantised (output_bits=None); use read_encoded()")
         n = max_code(self.output_bits)
-        return np.rint(self.read_encoded() * n).astype(np.uint16)
+        return np.rint(self.read_encoded(region_px=region_px) * n).astype(np.uint16)
 
-    def read_image(self) -> np.ndarray:
+    def read_image(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The output as an 8-bit RGB image (``(H, W, 3)`` uint8), e.g. to save as PNG."""
-        return np.clip(np.rint(self.read_encoded() * 255.0), 0, 255).astype(np.uint8)
+        return np.clip(np.rint(self.read_encoded(region_px=region_px) * 255.0), 0, 255).astype(np.uint8)
 
-    def read_displayed_luminance(self) -> np.ndarray:
+    def read_displayed_luminance(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Normalised luminance the display emits, through the transfer, ``(H, W)`` float64 (red channel)."""
         if self.output_bits is None:
-            return self.transfer.decode(self.read_encoded()[:, :, 0])
-        return self.transfer.luminance_table(self.output_bits)[self.read_codes()[:, :, 0]]
+            return self.transfer.decode(self.read_encoded(region_px=region_px)[:, :, 0])
+        return self.transfer.luminance_table(self.output_bits)[self.read_codes(region_px=region_px)[:, :, 0]]
 
     def read_face_ids(self, *, region_px: tuple[int, int, int, int] | None = None, scale: int = 1) -> FaceIds:
         """Render the face-id pass of the last :meth:`draw` / :meth:`draw_pair` and read it.
@@ -536,7 +543,9 @@ class Renderer:
         scale : int
             Samples per pixel along each axis (>= 1): the region is rasterised at ``scale`` times
             the resolution (the projection is the same; a crop transform in front of it maps the
-            region to the id buffer), to measure faces a few pixels wide.
+            region to the id buffer), to measure faces a few pixels wide.  At ``scale=1`` the
+            pass uses the frame's own viewports, so it rasterises exactly the pixels the luminance
+            pass did.
 
         Returns
         -------
@@ -544,20 +553,14 @@ class Renderer:
         """
         if self._items is None:
             raise ValueError("read_face_ids: nothing has been drawn yet")
-        w, h = self.size_px
         if int(scale) != scale or scale < 1:
             raise ValueError(f"scale={scale!r}: must be an integer >= 1")
         k = int(scale)
-        native = region_px is None and k == 1
-        if region_px is None:
-            region_px = (0, 0, w, h)
-        try:
-            x0, y0, rw, rh = (int(v) for v in region_px)
-        except (TypeError, ValueError):
-            raise ValueError(f"region_px={region_px!r}: expected four integers (x0, y0, width, height)") from None
-        if rw <= 0 or rh <= 0 or x0 < 0 or y0 < 0 or x0 + rw > w or y0 + rh > h:
-            raise ValueError(f"region_px={region_px!r}: must lie inside the {w}x{h} frame")
-        fw, fh = rw * k, rh * k
+        x0, y0, rw, rh = self._region(region_px)
+        # Scale 1: the frame's own viewports (the same rasterisation as the luminance pass), read
+        # back in the region.  Scale > 1: the region alone, through a crop transform.
+        native = k == 1
+        fw, fh = (self.size_px if native else (rw * k, rh * k))
         limit = min(self.ctx.info["GL_MAX_TEXTURE_SIZE"], 16384)
         if fw > limit or fh > limit or fw * fh > MAX_ID_SAMPLES:
             raise ValueError(f"region_px={region_px!r}, scale={scale!r}: {fw}x{fh} samples is too many "
@@ -593,7 +596,11 @@ class Renderer:
         finally:
             ctx.scissor = None
             ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        a = np.frombuffer(fbo.color_attachments[0].read(), dtype=np.float32).reshape(fh, fw, 4)[::-1]
+        if native:
+            raw = fbo.read(viewport=(x0, y0, rw, rh), components=4, dtype="f4")
+        else:
+            raw = fbo.read(viewport=(0, 0, fw, fh), components=4, dtype="f4")
+        a = np.frombuffer(raw, dtype=np.float32).reshape(rh * k, rw * k, 4)[::-1]
         face = np.rint(a[:, :, 0]).astype(np.int64) - 1
         slot = np.where(face >= 0, np.rint(a[:, :, 1]).astype(np.int64), -1)
         return FaceIds(face=face, slot=slot, region_px=(x0, y0, rw, rh), scale=k)
@@ -706,10 +713,9 @@ class Renderer:
     def _id_fbo(self, w: int, h: int):
         key = (w, h)
         if key not in self._id_fbos:
-            for old in self._id_fbos.values():
-                for obj in old:
+            while len(self._id_fbos) >= 3:  # a full frame and a couple of measurement regions
+                for obj in self._id_fbos.pop(next(iter(self._id_fbos))):
                     obj.release()
-            self._id_fbos.clear()
             tex = self.ctx.texture((w, h), 4, dtype="f4")
             depth = self.ctx.depth_renderbuffer((w, h))
             fbo = self.ctx.framebuffer([tex], depth)

@@ -129,15 +129,15 @@ class Calibration:
             raise ValueError(f"codes: must start at 0 and end at {n} (bits={self.bits}), got {codes[0]}..{codes[-1]}")
         if np.any(np.diff(codes) <= 0):
             i = int(np.flatnonzero(np.diff(codes) <= 0)[0]) + 1
-            raise ValueError(f"codes[{i}]={codes[i]}: codes must be strictly increasing")
+            raise ValueError(f"codes[{i}]={int(codes[i])}: codes must be strictly increasing")
         if lum.shape != codes.shape:
             raise ValueError(f"luminance_cd_m2: has {lum.size} values for {codes.size} codes")
         if not np.all(np.isfinite(lum)) or np.any(lum < 0):
             raise ValueError("luminance_cd_m2: must be finite and >= 0 cd/m2")
         if np.any(np.diff(lum) <= 0):
             i = int(np.flatnonzero(np.diff(lum) <= 0)[0]) + 1
-            raise ValueError(f"luminance_cd_m2[{i}]={lum[i]!r}: must be strictly increasing with the code "
-                             f"(code {codes[i - 1]} gives {lum[i - 1]!r})")
+            raise ValueError(f"luminance_cd_m2[{i}]={float(lum[i])!r}: must be strictly increasing with the code "
+                             f"(code {int(codes[i - 1])} gives {float(lum[i - 1])!r})")
         codes.setflags(write=False)
         lum.setflags(write=False)
         object.__setattr__(self, "codes", codes)

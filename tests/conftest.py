@@ -36,3 +36,50 @@ def mesh_path(meshes_dir):
         return path
 
     return get
+
+
+# --------------------------------------------------------------------------- GL (stimuli renderer)
+
+
+@pytest.fixture(scope="session")
+def gl_context():
+    """One headless OpenGL context for the whole session (EGL on Mesa llvmpipe; no X display needed)."""
+    moderngl = pytest.importorskip("moderngl")
+    ctx = moderngl.create_standalone_context(backend="egl")
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture(scope="session")
+def xvfb_display():
+    """Start an Xvfb server on a free display number (``-displayfd``); yields ``":N"``, for ``DISPLAY``.
+
+    The server is this fixture's own process and is terminated at the end of the session.  Tests
+    that open glfw windows should do so in a subprocess with ``DISPLAY`` set to this value: on Mesa,
+    an EGL context created earlier in the same process (the ``gl_context`` fixture) makes
+    ``glXMakeCurrent`` fail.
+    """
+    import shutil
+    import subprocess
+
+    exe = shutil.which("Xvfb")
+    assert exe is not None, "Xvfb is not installed (Debian package xvfb); the window tests need it"
+    read_fd, write_fd = os.pipe()
+    proc = subprocess.Popen(
+        [exe, "-displayfd", str(write_fd), "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+        pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    os.close(write_fd)
+    try:
+        with os.fdopen(read_fd) as pipe:
+            number = pipe.readline().strip()
+        assert number.isdigit(), f"Xvfb did not report a display number: {proc.stderr.read().decode()[-500:]!r}"
+        yield f":{number}"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
