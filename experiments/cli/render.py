@@ -1,0 +1,312 @@
+"""``jndlab render MESH -o OUT.png``: a flat-shaded picture of a mesh, optionally coloured by a per-vertex value.
+
+The picture is what the lab renderer draws (:mod:`stimuli.render`): Eq. (1) shading under one white
+directional light, through the display transfer (gamma or a calibration file), dithered unless
+``--no-dither``.  The camera is :meth:`jnd.display.Camera.framing` (the JND model's default camera),
+so a JND profile and its picture share one view.
+
+``--values FILE.ply`` colours the mesh by a per-vertex float property (``--property``, default
+``jnd``, as written by ``jndlab profile``), interpolated across faces and multiplied by the shading,
+with a colour bar to the right of the picture (the paper's Fig. 11); the output is then wider than
+``--width`` by the colour bar.  With values the default ambient level is 0.3 so that faces turned
+away from the light still show their colour.
+
+``--json`` prints the view and projection matrices (column-vector convention, ``clip = P @ V @
+[x, 1]``), the light in model coordinates and the viewport, so anyone can reproduce a pixel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+from pathlib import Path
+
+from .common import light_spec, positive_float, positive_int
+
+#: Colour-bar strip added to the right of a picture with values, pixels.
+COLOURBAR_PX = 180
+#: Ambient level used with --values unless --ambient is given.
+VALUES_AMBIENT = 0.3
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "render",
+        help="flat-shaded PNG of a mesh, optionally coloured by a per-vertex value (e.g. a JND profile)",
+        description="Render MESH with flat shading (Eq. 1) under one white directional light to a PNG. "
+        "--values colours it by a per-vertex property of a PLY file, with a colour bar.",
+    )
+    p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL)")
+    p.add_argument("-o", "--output", required=True, help="output PNG (.png is added when there is no extension)")
+    g = p.add_argument_group("camera and light")
+    g.add_argument("--width", type=positive_int, default=1920, help="picture width in pixels (default 1920)")
+    g.add_argument("--height", type=positive_int, default=1080, help="picture height in pixels (default 1080)")
+    g.add_argument("--fov-deg", type=positive_float, default=None,
+                   help="vertical field of view in degrees (default 60, the JND model's camera)")
+    g.add_argument("--camera-distance", type=positive_float, default=None,
+                   help="camera distance to the bounding-box centre, model units (default: the bounding-box diagonal)")
+    g.add_argument("--light", type=light_spec, default="front", metavar="front|top-left|X,Y,Z",
+                   help="light fixed to the camera, or a model-space direction towards the light (default front)")
+    g = p.add_argument_group("display")
+    t = g.add_mutually_exclusive_group()
+    t.add_argument("--gamma", type=positive_float, default=2.2, help="display gamma (default 2.2)")
+    t.add_argument("--calibration", metavar="FILE.json", default=None,
+                   help="measured grey ramp of the display (format: stimuli.transfer) instead of --gamma")
+    g.add_argument("--samples", type=int, default=0, help="multisampling: 0 (exact pixels, default), 2, 4")
+    g.add_argument("--no-dither", action="store_true", help="round to the nearest code instead of dithering")
+    g.add_argument("--background", type=float, default=0.0, help="linear luminance of the background (default 0)")
+    g.add_argument("--ambient", type=float, default=None,
+                   help=f"ambient level in [0, 1) (default 0; {VALUES_AMBIENT:g} with --values)")
+    g = p.add_argument_group("colouring by a per-vertex value")
+    g.add_argument("--values", metavar="FILE.ply", default=None, help="PLY file with a per-vertex float property")
+    g.add_argument("--property", default="jnd", help="name of the vertex property (default jnd)")
+    g.add_argument("--colormap", default="viridis", help="matplotlib colour map (default viridis)")
+    g.add_argument("--range", default=None, metavar="LO,HI", help="values at the ends of the colour map "
+                   "(default: their min and max)")
+    p.add_argument("--json", action="store_true", help="print the camera matrices, light and viewport as JSON")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=run)
+
+
+# --------------------------------------------------------------------------- PLY vertex properties
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def read_vertex_property(path, name: str):
+    """One per-vertex scalar property of a PLY file (ASCII or binary), as ``(n,)`` float64.
+
+    The ``vertex`` element must come first or follow elements without list properties (as every
+    common writer does, ``jndlab profile`` included).
+
+    Raises
+    ------
+    JndlabError
+        One line naming the file and what is wrong (missing property, unsupported layout...).
+    """
+    import numpy as np
+
+    from jnd.errors import JndlabError
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise JndlabError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise JndlabError(f"{path}: not a PLY file (missing 'ply' magic or 'end_header')")
+    nl = data.find(b"\n", end)
+    body = nl + 1 if nl >= 0 else len(data)
+    header = [h.strip() for h in data[:end].decode("ascii", errors="replace").splitlines()]
+    fmt = next((h.split()[1] for h in header if h.startswith("format") and len(h.split()) > 1), None)
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise JndlabError(f"{path}: unknown PLY format {fmt!r}")
+    elements: list[tuple[str, int, list[list[str]]]] = []
+    for h in header:
+        w = h.split()
+        if w[:1] == ["element"] and len(w) == 3:
+            elements.append((w[1], int(w[2]), []))
+        elif w[:1] == ["property"] and elements:
+            elements[-1][2].append(w[1:])
+    names = [e[0] for e in elements]
+    if "vertex" not in names:
+        raise JndlabError(f"{path}: no vertex element")
+    vi = names.index("vertex")
+    _, n_vertices, props = elements[vi]
+    prop_names = [p[-1] for p in props]
+    if name not in prop_names:
+        available = ", ".join(n for n in prop_names if n not in ("x", "y", "z")) or "none"
+        raise JndlabError(f"{path}: no vertex property {name!r} (vertex properties besides x, y, z: {available})")
+    if any(p[0] == "list" for p in props):
+        raise JndlabError(f"{path}: vertex element with list properties is not supported")
+    before = elements[:vi]
+    if any(p[0] == "list" for _, _, ps in before for p in ps):
+        raise JndlabError(f"{path}: elements with lists before the vertex element are not supported")
+    try:
+        if fmt == "ascii":
+            lines = data[body:].decode("ascii", errors="replace").splitlines()
+            skip = sum(c for _, c, _ in before)
+            rows = [ln.split() for ln in lines[skip:skip + n_vertices]]
+            col = prop_names.index(name)
+            values = np.array([float(r[col]) for r in rows], dtype=np.float64)
+            if values.shape[0] != n_vertices:
+                raise ValueError
+        else:
+            endian = "<" if fmt == "binary_little_endian" else ">"
+            offset = body + sum(c * np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in ps]).itemsize
+                                for _, c, ps in before)
+            dt = np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in props])
+            values = np.frombuffer(data, dtype=dt, count=n_vertices, offset=offset)[name].astype(np.float64)
+    except (ValueError, IndexError, KeyError):
+        raise JndlabError(f"{path}: malformed PLY vertex data (expected {n_vertices} vertices)") from None
+    return values
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def _output_path(text: str) -> Path:
+    out = Path(text)
+    if out.suffix == "":
+        out = out.with_suffix(".png")
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"-o {text}: expected a .png output")
+    return out
+
+
+def _value_range(text):
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--range {text!r}: expected two numbers LO,HI") from None
+    if not lo < hi:
+        raise ValueError(f"--range {text!r}: LO must be below HI")
+    return (lo, hi)
+
+
+def _png_bytes(image) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _with_colourbar(image, *, cmap_name: str, value_range, label: str, background: float) -> bytes:
+    """The picture with a matplotlib colour bar composited on its right, as PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    h, w = image.shape[:2]
+    total = w + COLOURBAR_PX
+    dpi = 100
+    face = image[0, 0] / 255.0 if image.size else (0, 0, 0)
+    ink = "white" if float(sum(face[:3])) / 3 < 0.5 else "black"
+    fig = plt.figure(figsize=(total / dpi, h / dpi), dpi=dpi, facecolor=tuple(face[:3]))
+    try:
+        ax = fig.add_axes((0.0, 0.0, w / total, 1.0))
+        ax.imshow(image, interpolation="nearest")
+        ax.set_axis_off()
+        cax = fig.add_axes(((w + 0.2 * COLOURBAR_PX) / total, 0.1, 0.15 * COLOURBAR_PX / total, 0.8))
+        bar = fig.colorbar(ScalarMappable(norm=Normalize(*value_range), cmap=matplotlib.colormaps[cmap_name]), cax=cax)
+        bar.set_label(label, color=ink)
+        bar.ax.tick_params(colors=ink)
+        bar.outline.set_edgecolor(ink)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi, facecolor=fig.get_facecolor())
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from jnd.display import DEFAULT_FOV_DEG, Camera
+    from jnd.errors import JndlabError
+    from jnd.lighting import resolve_light
+    from jnd.mesh import load_mesh
+
+    from ..outputs import atomic_write_bytes
+    from .common import print_json
+
+    out = _output_path(args.output)
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"{out}: already exists (pass --overwrite to replace it)")
+    if isinstance(args.light, str) and args.light == "independent":
+        raise ValueError("--light independent: a picture needs one light (front, top-left or X,Y,Z)")
+    value_range = _value_range(args.range)
+    mesh = load_mesh(args.mesh)
+    camera = Camera.framing(mesh.bounds(), fov_deg=args.fov_deg or DEFAULT_FOV_DEG, distance=args.camera_distance,
+                            viewport_px=(args.width, args.height))
+    light = resolve_light(args.light, camera)
+
+    from stimuli.transfer import Calibration, GammaTransfer
+
+    if args.calibration:
+        cal_path = Path(args.calibration)
+        try:
+            text = cal_path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise JndlabError(f"{cal_path}: cannot read ({exc.strerror or exc})") from None
+        transfer = Calibration.from_json(text, source=str(cal_path))
+        bits = transfer.bits
+    else:
+        transfer = GammaTransfer(args.gamma)
+        bits = 8
+
+    values = colormap = None
+    if args.values:
+        values = read_vertex_property(args.values, args.property)
+        if values.shape[0] != mesh.n_vertices:
+            raise JndlabError(f"{args.values}: {values.shape[0]} vertices, but {args.mesh} has {mesh.n_vertices}")
+        import matplotlib
+
+        if args.colormap not in matplotlib.colormaps:
+            raise ValueError(f"--colormap {args.colormap!r}: not a matplotlib colour map (e.g. viridis, magma, jet)")
+        colormap = matplotlib.colormaps[args.colormap](np.linspace(0.0, 1.0, 256))[:, :3]
+        used = values[np.unique(mesh.faces)]
+        if value_range is None and np.all(np.isfinite(used)):
+            value_range = (float(used.min()), float(used.max()))
+            if value_range[0] == value_range[1]:
+                value_range = (value_range[0] - 0.5, value_range[1] + 0.5)
+    ambient = args.ambient if args.ambient is not None else (VALUES_AMBIENT if values is not None else 0.0)
+
+    from stimuli.render import Renderer
+
+    try:
+        renderer = Renderer.offscreen((args.width, args.height), samples=args.samples, transfer=transfer,
+                                      dither=not args.no_dither, output_bits=bits, background=args.background,
+                                      ambient=ambient)
+    except Exception as exc:  # moderngl raises its own types when no EGL context can be made
+        if isinstance(exc, ValueError):
+            raise
+        raise JndlabError(f"cannot create an offscreen OpenGL context (EGL): {exc}") from None
+    try:
+        renderer.draw(mesh, camera, light, values=values, value_range=value_range, colormap=colormap)
+        image = renderer.read_image()
+    finally:
+        renderer.release()
+
+    if values is not None:
+        png = _with_colourbar(image, cmap_name=args.colormap, value_range=value_range, label=args.property,
+                              background=args.background)
+    else:
+        png = _png_bytes(image)
+    atomic_write_bytes(out, png, overwrite=args.overwrite)
+
+    if args.json:
+        print_json({
+            "mesh": str(args.mesh),
+            "output": str(out),
+            "viewport_px": [0, 0, args.width, args.height],
+            "view_matrix": camera.view_matrix(),
+            "projection_matrix": camera.projection_matrix(),
+            "matrix_convention": "column vectors: clip = projection_matrix @ view_matrix @ [x, y, z, 1]",
+            "light_model": light,
+            "light": args.light if isinstance(args.light, str) else "model",
+            "camera": camera.to_dict(),
+            "transfer": transfer.to_dict(),
+            "output_bits": bits,
+            "samples": args.samples,
+            "dither": not args.no_dither,
+            "background": args.background,
+            "ambient": ambient,
+            "values": None if values is None else {"file": str(args.values), "property": args.property,
+                                                   "range": list(value_range), "colormap": args.colormap},
+        })
+    else:
+        print(f"wrote {out} ({args.width}x{args.height}{' + colour bar' if values is not None else ''})")
+    return 0
