@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -50,15 +51,9 @@ def gl_context():
     ctx.release()
 
 
-@pytest.fixture(scope="session")
-def xvfb_display():
-    """Start an Xvfb server on a free display number (``-displayfd``); yields ``":N"``, for ``DISPLAY``.
-
-    The server is this fixture's own process and is terminated at the end of the session.  Tests
-    that open glfw windows should do so in a subprocess with ``DISPLAY`` set to this value: on Mesa,
-    an EGL context created earlier in the same process (the ``gl_context`` fixture) makes
-    ``glXMakeCurrent`` fail.
-    """
+@contextlib.contextmanager
+def _xvfb(depth: int):
+    """Run an Xvfb server (1920x1080, ``depth`` bits) on a free display number; yields ``":N"``."""
     import shutil
     import subprocess
 
@@ -66,7 +61,7 @@ def xvfb_display():
     assert exe is not None, "Xvfb is not installed (Debian package xvfb); the window tests need it"
     read_fd, write_fd = os.pipe()
     proc = subprocess.Popen(
-        [exe, "-displayfd", str(write_fd), "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+        [exe, "-displayfd", str(write_fd), "-screen", "0", f"1920x1080x{depth}", "-nolisten", "tcp"],
         pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )
     os.close(write_fd)
@@ -83,3 +78,23 @@ def xvfb_display():
             proc.kill()
             proc.wait()
         proc.stderr.close()
+
+
+@pytest.fixture(scope="session")
+def xvfb_display():
+    """Start an Xvfb server (24-bit colour) on a free display number; yields ``":N"``, for ``DISPLAY``.
+
+    The server is this fixture's own process and is terminated at the end of the session.  Tests
+    that open glfw windows should do so in a subprocess with ``DISPLAY`` set to this value: on Mesa,
+    an EGL context created earlier in the same process (the ``gl_context`` fixture) makes
+    ``glXMakeCurrent`` fail.
+    """
+    with _xvfb(24) as display:
+        yield display
+
+
+@pytest.fixture(scope="session")
+def xvfb_display_10bit():
+    """Like ``xvfb_display`` with 30-bit colour: glfw windows can get a 10-bit-per-channel framebuffer."""
+    with _xvfb(30) as display:
+        yield display

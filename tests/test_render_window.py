@@ -92,3 +92,38 @@ def test_window_without_a_display_fails_with_a_clear_message(tmp_path):
     proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     assert "glfw.init() failed" in proc.stderr and "X display" in proc.stderr
+
+
+TEN_BIT_SCRIPT = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from stimuli.csf import csf_stimulus
+    from stimuli.render import Renderer
+    from stimuli.window import Window
+
+    with Window((1920, 1080), bits_per_channel=10) as window:
+        assert window.bits_per_channel == 10, window.ctx.screen.bits
+        renderer = Renderer(window)
+        assert renderer.output_bits == 10
+        renderer.draw_stimulus(csf_stimulus(2.0, 0.01))
+        np.save(sys.argv[1], renderer.read_codes())
+        window.swap()
+        renderer.release()
+    """
+)
+
+
+def test_ten_bit_window_renders_the_offscreen_ten_bit_image(xvfb_display_10bit, gl_context, tmp_path):
+    out = tmp_path / "codes10.npy"
+    env = dict(os.environ, DISPLAY=xvfb_display_10bit)
+    proc = subprocess.run([sys.executable, "-c", TEN_BIT_SCRIPT, str(out)], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = np.load(out).astype(int)
+    with Renderer(gl_context, (1920, 1080), output_bits=10) as offscreen:
+        offscreen.draw_stimulus(csf_stimulus(2.0, 0.01))
+        expected = offscreen.read_codes().astype(int)
+    assert got.max() > 255  # 10-bit codes
+    assert np.max(np.abs(got - expected)) <= 1
+    assert np.mean(got != expected) < 1e-3
