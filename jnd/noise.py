@@ -1,0 +1,341 @@
+"""Modulated random noise (paper §5.1, Eq. 13) and MRMS matching for the validation study.
+
+``v'_i = v_i + rnd_i * M(v_i) * dir_i`` with ``rnd_i = +-1`` and ``dir_i`` the vertex normal or a
+random unit direction, and the magnitude
+
+- ``uniform``: ``M = beta_unif`` (model units);
+- ``roughness``: ``M = beta_rough * lr(v)``, ``lr`` the FMPD local roughness (:mod:`jnd.roughness`,
+  radians, so ``beta_rough`` is in model units per radian);
+- ``jnd``: ``M = beta_jnd * jnd(v)``, ``beta_jnd`` dimensionless (the paper's levels are 1 and 2),
+  ``jnd(v)`` the JND of the vertex *in the direction ``rnd_i * dir_i`` actually used* (the JND
+  depends on the sign of the direction), light-independent by default as in §5.1.
+
+Choices the paper leaves open, made here:
+
+- Signs and directions come from ``numpy.random.default_rng(seed)``: first one sign per merged
+  vertex (``rng.integers(0, 2)``, 0 -> -1, 1 -> +1), then, for ``direction="random"``, one direction per
+  merged vertex (:func:`jnd.directions.random_directions`).  They do not depend on the method, so
+  the three noises of one seed differ only in their magnitudes.  Copies of a vertex at the same
+  position (merged by :mod:`jnd.topology`) move together, so the mesh does not tear; unreferenced
+  vertices do not move.
+- ``normal`` is the area-weighted vertex normal of :mod:`jnd.topology`.
+- A vertex where the JND search reports that the visibility jumps across the threshold band
+  (``FLAG_NOT_CONVERGED``) gets the largest displacement found *below* the jump, not the visible
+  end the profile returns (at level 1 the noise must stay within the threshold band); a vertex
+  invisible up to the search's upper bound gets the bound.
+- MRMS matching (``match_mrms``): §5.1 fixes ``beta_unif`` and ``beta_rough`` "such that for the
+  meshes altered using our JND model, the MRMS is the biggest for each noise level".  We fit each
+  ``beta`` so that its mesh's MRMS is ``ratio`` (default 0.95) times the JND mesh's MRMS, same seed,
+  same directions and signs, the same MRMS samples; 0.95 keeps the ordering robust to the MRMS
+  sampling error (about 0.1 %) while keeping the geometric error nearly equal.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from . import kernel
+from .directions import random_directions, vertex_frames
+from .display import Camera, Display
+from .lighting import DEFAULT_N_LIGHTS
+from .mesh import Mesh
+from .mrms import DEFAULT_SAMPLES, MrmsReference, MrmsResult
+from .perception import PerceptualModel
+from .profile import Profiler
+from .roughness import local_roughness_merged
+
+Method = Literal["uniform", "roughness", "jnd"]
+Direction = Literal["normal", "random"]
+METHODS = ("uniform", "roughness", "jnd")
+DIRECTIONS = ("normal", "random")
+
+
+@dataclass(frozen=True)
+class NoiseOptions:
+    """How to draw and modulate the noise.
+
+    Attributes
+    ----------
+    method : ``"uniform"``, ``"roughness"`` or ``"jnd"``
+    level : float
+        ``beta`` of Eq. (13): model units (uniform), model units per radian of roughness
+        (roughness), dimensionless (jnd).
+    direction : ``"normal"`` or ``"random"``
+    seed : int
+        Seeds the signs and the random directions.
+    light : ``"independent"``, ``"front"``, ``"top-left"`` or (3,) float
+        Light of the JND (jnd method only).
+    n_lights : int
+        Lights per vertex in the light-independent mode.
+    upper_bound : float, model units, optional
+        Upper bound of the JND search (default a tenth of the bounding-box diagonal).
+    """
+
+    method: Method = "jnd"
+    level: float = 1.0
+    direction: Direction = "normal"
+    seed: int = 0
+    light: object = "independent"
+    n_lights: int = DEFAULT_N_LIGHTS
+    upper_bound: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method={self.method!r}: expected one of {', '.join(METHODS)}")
+        if self.direction not in DIRECTIONS:
+            raise ValueError(f"direction={self.direction!r}: expected one of {', '.join(DIRECTIONS)}")
+        level = float(self.level)
+        if not np.isfinite(level) or level < 0:
+            raise ValueError(f"level={self.level!r}: must be a finite number >= 0")
+        object.__setattr__(self, "level", level)
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"seed={self.seed!r}: must be an integer >= 0")
+        if isinstance(self.n_lights, bool) or int(self.n_lights) != self.n_lights or self.n_lights < 1:
+            raise ValueError(f"n_lights={self.n_lights!r}: must be a positive integer")
+        if self.upper_bound is not None and not (np.isfinite(self.upper_bound) and self.upper_bound > 0):
+            raise ValueError(f"upper_bound={self.upper_bound!r}: must be a finite displacement > 0 (model units)")
+
+
+@dataclass(frozen=True, eq=False)
+class NoiseResult:
+    """A noisy mesh and how it was made.
+
+    Attributes
+    ----------
+    mesh : Mesh
+        The noisy mesh (same faces and vertex order as the input).
+    displacements : (n, 3) float64, model units
+        ``rnd * M * dir`` per input-file vertex (zero for unreferenced vertices).
+    magnitude : (n,) float64, model units
+        ``M(v)``; ``||displacements|| == magnitude`` (NaN-free; 0 for unreferenced vertices).
+    signs : (n,) float64
+        ``rnd``, +1 or -1 (0 for unreferenced vertices).
+    directions : (n, 3) float64
+        Unit ``dir`` before the sign (zero for unreferenced vertices).
+    modulation : (n,) float64
+        ``M / beta``: 1 (uniform), ``lr`` (roughness) or ``jnd`` (jnd); NaN for unreferenced vertices.
+    options : NoiseOptions
+    counts : dict
+        ``at_bound`` and ``not_converged`` vertices of the JND search (jnd method).
+    seconds : float
+    """
+
+    mesh: Mesh
+    displacements: np.ndarray
+    magnitude: np.ndarray
+    signs: np.ndarray
+    directions: np.ndarray
+    modulation: np.ndarray
+    options: NoiseOptions
+    counts: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def noise_signs_and_directions(topology, *, direction: Direction, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per merged vertex ``(signs (nu,), unit directions (nu, 3))`` drawn as the module docstring says."""
+    if direction not in DIRECTIONS:
+        raise ValueError(f"direction={direction!r}: expected one of {', '.join(DIRECTIONS)}")
+    rng = np.random.default_rng(seed)
+    nu = topology.n_vertices
+    signs = np.where(rng.integers(0, 2, size=nu) == 1, 1.0, -1.0)
+    if direction == "normal":
+        dirs = vertex_frames(topology)[0]
+    else:
+        dirs = random_directions(nu, rng)
+    return signs, dirs
+
+
+def safe_jnd(profiler: Profiler, directions_file: np.ndarray, *, light, n_lights: int, upper_bound: float | None,
+             precision: float = 0.005, visibility_threshold: float = 0.95) -> tuple[np.ndarray, dict]:
+    """Per-file-vertex JND along a direction field, below the threshold band where the visibility jumps.
+
+    Returns ``(jnd (n,), counts)``; for ``FLAG_NOT_CONVERGED`` vertices the value is moved down to the
+    lower end of the jump (see the module docstring), checked with :meth:`Profiler.visibility`.
+    """
+    res = profiler.thresholds(direction=directions_file, light=light, n_lights=n_lights, upper_bound=upper_bound,
+                              precision=precision, visibility_threshold=visibility_threshold)
+    jnd = res.jnd.copy()
+    flags = res.flags
+    jumped = (flags > 0) & ((flags & kernel.FLAG_NOT_CONVERGED) != 0)
+    if np.any(jumped):
+        # The search stopped with the jump inside [hi * (1 - 1e-10), hi]; step below it and check.
+        ids = np.flatnonzero(jumped)
+        unit = directions_file / np.maximum(np.linalg.norm(directions_file, axis=1, keepdims=True), 1e-300)
+        scale = np.full(ids.size, 1.0 - 1e-9)
+        for _ in range(60):
+            trial = np.zeros_like(unit)
+            trial[ids] = unit[ids] * (jnd[ids] * scale)[:, None]
+            vis = profiler.visibility(trial, light=light, n_lights=n_lights)[ids]
+            bad = vis > visibility_threshold + precision
+            if not np.any(bad):
+                break
+            scale[bad] *= 0.5
+        jnd[ids] = jnd[ids] * scale
+    counts = {"at_bound": res.n_at_bound, "not_converged": int(jumped.sum())}
+    return jnd, counts
+
+
+def add_noise(
+    mesh: Mesh,
+    *,
+    options: NoiseOptions = NoiseOptions(),
+    profiler: Profiler | None = None,
+    display: Display | None = None,
+    camera: Camera | None = None,
+    model: PerceptualModel | None = None,
+) -> NoiseResult:
+    """Eq. (13): add ``uniform``, ``roughness`` or ``jnd`` modulated noise to a mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    options : NoiseOptions
+    profiler : Profiler, optional
+        The JND set-up of ``mesh`` (jnd method); built from ``display``, ``camera``, ``model`` if absent.
+
+    Returns
+    -------
+    NoiseResult
+    """
+    start = time.perf_counter()
+    if profiler is None:
+        profiler = Profiler(mesh, display=display, camera=camera, model=model)
+    elif profiler.mesh is not mesh:
+        raise ValueError("profiler: must be the Profiler of the mesh being altered")
+    topo = profiler.topology
+    signs_m, dirs_m = noise_signs_and_directions(topo, direction=options.direction, seed=options.seed)
+    counts: dict = {}
+    if options.method == "uniform":
+        mod_m = np.ones(topo.n_vertices)
+    elif options.method == "roughness":
+        mod_m = local_roughness_merged(topo)
+    else:
+        field_file = topo.to_file_order(signs_m[:, None] * dirs_m, fill=0.0)
+        field_file[topo.file_to_merged < 0] = (0.0, 0.0, 1.0)
+        jnd_file, counts = safe_jnd(profiler, field_file, light=options.light, n_lights=options.n_lights,
+                                    upper_bound=options.upper_bound)
+        from .score import first_copies
+
+        mod_m = jnd_file[first_copies(profiler)]
+    mag_m = options.level * mod_m
+    disp_m = (signs_m * mag_m)[:, None] * dirs_m
+    ref = topo.file_to_merged >= 0
+    disp = topo.to_file_order(disp_m, fill=0.0)
+    out = Mesh(mesh.vertices + disp, mesh.faces, f"{mesh.source} + {options.method} noise (level {options.level:g})")
+    return NoiseResult(
+        mesh=out,
+        displacements=disp,
+        magnitude=np.where(ref, topo.to_file_order(mag_m, fill=0.0), 0.0),
+        signs=topo.to_file_order(signs_m, fill=0.0),
+        directions=topo.to_file_order(dirs_m, fill=0.0),
+        modulation=topo.to_file_order(mod_m),
+        options=options,
+        counts=counts,
+        seconds=time.perf_counter() - start,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class MatchResult:
+    """MRMS matching of one noise to the JND noise of the same level.
+
+    Attributes
+    ----------
+    noise : NoiseResult
+        The matched noise (``options.level`` is the fitted beta).
+    mrms : MrmsResult
+        Its MRMS against the original.
+    jnd_noise : NoiseResult
+    jnd_mrms : MrmsResult
+    target : float
+        ``ratio * jnd_mrms.mrms``, relative.
+    iterations : int
+    """
+
+    noise: NoiseResult
+    mrms: MrmsResult
+    jnd_noise: NoiseResult
+    jnd_mrms: MrmsResult
+    target: float
+    iterations: int
+
+
+def match_mrms(
+    mesh: Mesh,
+    method: Literal["uniform", "roughness"],
+    *,
+    jnd_options: NoiseOptions,
+    ratio: float = 0.95,
+    n_samples: int = DEFAULT_SAMPLES,
+    mrms_seed: int = 0,
+    tolerance: float = 0.002,
+    max_iterations: int = 12,
+    profiler: Profiler | None = None,
+    jnd_noise: NoiseResult | None = None,
+    reference: MrmsReference | None = None,
+) -> MatchResult:
+    """Fit ``beta`` of a ``uniform`` or ``roughness`` noise so that its MRMS is ``ratio`` times the JND noise's.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    method : ``"uniform"`` or ``"roughness"``
+    jnd_options : NoiseOptions
+        The JND noise to match (``method="jnd"``); its seed and direction are used for the matched noise too.
+    ratio : float
+        Target MRMS as a fraction of the JND noise's, in (0, 1].
+    n_samples, mrms_seed : int
+        MRMS sampling (:func:`jnd.mrms.mrms`).
+    tolerance : float
+        Relative tolerance on the target MRMS.
+    profiler, jnd_noise, reference : optional
+        Reuse an existing Profiler, JND noise or :class:`jnd.mrms.MrmsReference` (the same for several methods).
+    """
+    if method not in ("uniform", "roughness"):
+        raise ValueError(f"method={method!r}: MRMS matching applies to uniform or roughness noise")
+    if jnd_options.method != "jnd":
+        raise ValueError(f"jnd_options.method={jnd_options.method!r}: must be 'jnd'")
+    if not (0.0 < ratio <= 1.0):
+        raise ValueError(f"ratio={ratio!r}: must be in (0, 1]")
+    if not (0.0 < tolerance < 0.5):
+        raise ValueError(f"tolerance={tolerance!r}: must be in (0, 0.5)")
+    if profiler is None:
+        profiler = Profiler(mesh)
+    if jnd_noise is None:
+        jnd_noise = add_noise(mesh, options=jnd_options, profiler=profiler)
+    if reference is None:
+        reference = MrmsReference(mesh, n_samples=n_samples, seed=mrms_seed)
+    jnd_m = reference.mrms(jnd_noise.mesh)
+    target = ratio * jnd_m.mrms
+    if not target > 0:
+        raise ValueError(f"{mesh.source}: the JND noise at level {jnd_options.level:g} has zero MRMS; nothing to match")
+    base = dict(direction=jnd_options.direction, seed=jnd_options.seed)
+    # Start from the beta that gives the same RMS displacement per vertex as the JND noise.
+    unit = add_noise(mesh, options=NoiseOptions(method=method, level=1.0, **base), profiler=profiler)
+    rms_unit = float(np.sqrt(np.mean(unit.magnitude ** 2)))
+    rms_jnd = float(np.sqrt(np.mean(jnd_noise.magnitude ** 2)))
+    if not rms_unit > 0:
+        raise ValueError(f"{mesh.source}: the {method} modulation is zero everywhere; it cannot be scaled")
+    beta = ratio * rms_jnd / rms_unit
+    history: list[tuple[float, float]] = []
+    noise = None
+    result = None
+    for it in range(1, max_iterations + 1):
+        noise = add_noise(mesh, options=NoiseOptions(method=method, level=beta, **base), profiler=profiler)
+        result = reference.mrms(noise.mesh)
+        history.append((beta, result.mrms))
+        if abs(result.mrms - target) <= tolerance * target:
+            break
+        if len(history) >= 2 and history[-1][1] != history[-2][1]:
+            (b0, m0), (b1, m1) = history[-2], history[-1]
+            # Secant step in log-log (MRMS is close to proportional to beta).
+            slope = (np.log(m1) - np.log(m0)) / (np.log(b1) - np.log(b0)) if b1 != b0 else 1.0
+            slope = slope if np.isfinite(slope) and slope > 0.2 else 1.0
+            beta = b1 * (target / m1) ** (1.0 / slope)
+        else:
+            beta = beta * target / result.mrms
+    return MatchResult(noise=noise, mrms=result, jnd_noise=jnd_noise, jnd_mrms=jnd_m, target=target, iterations=it)
