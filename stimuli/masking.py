@@ -13,8 +13,9 @@ between its opposite vertices) runs horizontally across the screen centre.
 
 Size.  The radius is solved (bisection) so that the target pair's frequency, projected by the
 camera (:meth:`jnd.display.Camera.length_px`, Eq. 4), is ``frequency_cpd`` (paper: "about 2 cpd").
-The other pairs facing the camera are within a few per cent of it; towards the limb they are
-foreshortened to higher frequencies.
+The target is among the largest pairs of the sphere: the 15 pairs within 10 deg of the view axis
+are at 2.0-2.2 cpd (median 2.05) for the default 2 cpd; towards the limb foreshortening raises the
+frequency (median 2.4 cpd within 45 deg).
 
 Light: the mask.  In the pair's frame of Eq. (3) (``z`` along ``nA + nB``, ``x`` along ``nA - nB``)
 the light is put at azimuth ``alpha = 0`` (in the horizontal plane through the view axis, on the

@@ -365,6 +365,8 @@ class Renderer:
             gpu = GpuMesh(self, mesh.vertices, mesh.faces, values)
             self._transient.append(gpu)
             return gpu
+        for dead in [k for k, (ref, _) in self._cache.items() if ref() is None]:
+            self._cache.pop(dead)[1].release()  # the mesh is gone: free its buffers now
         key = id(mesh)
         hit = self._cache.get(key)
         if hit is not None and hit[0]() is mesh:

@@ -17,7 +17,7 @@ from jnd.mesh import Mesh, load_mesh
 from jnd.perception import PerceptualModel
 from stimuli import geometry as geo
 from stimuli.csf import csf_stimulus
-from stimuli.lab import PAPER_CSF_FREQUENCIES_CPD, paper_mask_contrasts
+from stimuli.lab import LAB_DISPLAY, PAPER_CSF_FREQUENCIES_CPD, paper_mask_contrasts
 from stimuli.masking import masking_stimulus
 from stimuli.render import Renderer
 from stimuli.transfer import Calibration, GammaTransfer, bayer_thresholds, decode_codes, encode_codes
@@ -129,7 +129,7 @@ def test_ambient_and_background_levels(gl_context):
 
 @pytest.mark.parametrize("frequency_cpd", PAPER_CSF_FREQUENCIES_CPD)
 def test_csf_stimulus_renders_the_commanded_contrast_and_frequency(linear, frequency_cpd):
-    scale = int(np.clip(np.ceil(64.0 / float(linear_display_cycle_px(frequency_cpd))), 2, 16))
+    scale = int(np.clip(np.ceil(64.0 / float(LAB_DISPLAY.cycle_px(frequency_cpd))), 2, 16))  # >= 64 samples a cycle
     for contrast in (0.005, 0.02, 0.1, 0.5):
         s = csf_stimulus(frequency_cpd, contrast)
         linear.draw_stimulus(s)
@@ -144,12 +144,6 @@ def test_csf_stimulus_renders_the_commanded_contrast_and_frequency(linear, frequ
         assert abs(f_test / frequency_cpd - 1) < 0.01  # measured: within 0.4 %
         if frequency_cpd <= 2.83:  # faces of >= 60 pixels: measurable at the screen's own resolution
             assert _within(_measured_frequency(linear, s, slot=1, scale=1), frequency_cpd, abs_=0.0)
-
-
-def linear_display_cycle_px(frequency_cpd):
-    from stimuli.lab import LAB_DISPLAY
-
-    return LAB_DISPLAY.cycle_px(frequency_cpd)
 
 
 @pytest.mark.parametrize("frequency_cpd", [1.12, 2.0, 2.83])
@@ -384,6 +378,13 @@ def test_gl_objects_are_reused_across_trials(linear):
     linear.draw_stimulus(s2)
     linear.draw_stimulus(s1)
     assert linear._gpu(s1.reference) is gpu  # cached by identity
+    n = len(linear._cache)
+    del s2
+    import gc
+
+    gc.collect()
+    linear.draw_stimulus(s1)
+    assert len(linear._cache) == n - 2  # the meshes of a discarded stimulus are freed
     assert (linear._prog_shade, linear._prog_id, dict(linear._prog_encode)) == programs
 
 
