@@ -1,8 +1,8 @@
 """Writing result files: meshes with per-vertex values (PLY), arrays (.npy, .csv), text and JSON.
 
-Every writer refuses to replace an existing file unless ``overwrite=True``, and writes through a
-temporary file in the same folder that is renamed into place, so a crash never leaves half a file
-where a good one was.
+Every writer refuses to replace an existing file unless ``overwrite=True`` and writes atomically
+(through a temporary file in the same folder, renamed into place), so a crash never leaves half a
+file where a good one was.
 """
 
 from __future__ import annotations
@@ -18,17 +18,17 @@ from jnd.errors import JndlabError
 from jnd.mesh import Mesh
 
 
-def _check_target(path: Path, overwrite: bool) -> None:
+def atomic_write_bytes(path, data: bytes, *, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and an atomic rename.
+
+    Without ``overwrite`` an existing ``path`` is an error, checked again at the moment of the
+    rename (``os.link`` refuses to replace), so a file that appears meanwhile is not lost either.
+    """
+    path = Path(path)
     if path.exists() and not overwrite:
         raise JndlabError(f"{path}: already exists (pass --overwrite to replace it)")
-    if not path.parent.exists():
+    if not path.parent.is_dir():
         raise JndlabError(f"{path.parent}: output folder does not exist")
-
-
-def atomic_write_bytes(path, data: bytes, *, overwrite: bool = False) -> Path:
-    """Write ``data`` to ``path`` via a temporary file and an atomic rename."""
-    path = Path(path)
-    _check_target(path, overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -38,7 +38,6 @@ def atomic_write_bytes(path, data: bytes, *, overwrite: bool = False) -> Path:
         if overwrite:
             os.replace(tmp, path)
         else:
-            # link() fails if the target appeared in the meantime: never replace a file by accident.
             try:
                 os.link(tmp, path)
             except FileExistsError:
@@ -56,7 +55,7 @@ def atomic_write_text(path, text: str, *, overwrite: bool = False) -> Path:
 
 
 def write_json(path, obj, *, overwrite: bool = False) -> Path:
-    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n", overwrite=overwrite)
+    return atomic_write_text(path, json.dumps(obj, indent=2) + "\n", overwrite=overwrite)
 
 
 def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray]) -> bytes:

@@ -1,0 +1,86 @@
+"""``jndlab fit DIR -o params.toml``: fit CSF, masking and the psychometric slope from session logs."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+from pathlib import Path
+
+from .common import positive_int
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="fit CSF (Eq. 6), masking (Eq. 7) and slope (Eq. 11) from BIDS session logs; write params.toml",
+        description="Re-estimate every staircase from its logged trials, fit the Mannos-Sakrison CSF, Daly's "
+        "masking and a joint-ML psychometric slope, with bootstrap confidence intervals; write params.toml "
+        "(read by `jndlab profile --params`) and the paper's Fig. 5 / Fig. 7 style plots.",
+    )
+    p.add_argument("data_dir", help="data folder with sub-*/ses-*/*_beh.tsv logs")
+    p.add_argument("-o", "--output", default="params.toml", help="parameters file to write (default params.toml)")
+    p.add_argument("--plots", metavar="PLOTDIR", default=None, help="write fig5_csf, fig7_masking, psychometric as PNG and PDF")
+    p.add_argument("--bootstrap", type=int, default=200, metavar="N", help="bootstrap replicates (default 200; 0: none)")
+    p.add_argument("--slope-simulations", type=int, default=20, metavar="N",
+                   help="simulated experiments for the slope's bias correction and interval (default 20; 0: raw ML)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and simulations (default 0)")
+    p.add_argument("--fit-rates", action="store_true", help="also fit the false-alarm and lapse rates")
+    p.add_argument("--skip-bad", action="store_true", help="analyse the usable logs when some are not (and list the others)")
+    p.add_argument("--json", action="store_true", help="print the fitted parameters and intervals as JSON")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.set_defaults(func=run)
+
+
+def save_figures(figures: dict, folder: Path, *, overwrite: bool) -> list[Path]:
+    from ..outputs import atomic_write_bytes
+
+    folder.mkdir(parents=True, exist_ok=True)
+    targets = [(name, fmt, folder / f"{name}.{fmt}") for name in figures for fmt in ("png", "pdf")]
+    existing = [t for _, _, t in targets if t.exists()]
+    if existing and not overwrite:
+        raise ValueError(f"{existing[0]}: already exists (pass --overwrite to replace it)")
+    written = []
+    for name, fmt, target in targets:
+        buf = io.BytesIO()
+        figures[name].savefig(buf, format=fmt, dpi=150)
+        written.append(atomic_write_bytes(target, buf.getvalue(), overwrite=overwrite))
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.fit import FitOptions, fit_folder
+    from analysis.params_file import params_toml
+    from analysis.plots import all_figures
+
+    from ..outputs import atomic_write_text
+    from .common import print_json
+
+    out = Path(args.output)
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"{out}: already exists (pass --overwrite to replace it)")
+    options = FitOptions(n_boot=args.bootstrap, n_slope_sim=args.slope_simulations, seed=args.seed,
+                         fit_rates=args.fit_rates, skip_bad=args.skip_bad)
+    result = fit_folder(args.data_dir, options)
+    for path, why in result.folder.skipped:
+        print(f"jndlab fit: skipped {why}", file=sys.stderr)
+    written = [atomic_write_text(out, params_toml(result, data_dir=args.data_dir, options=options),
+                                 overwrite=args.overwrite)]
+    if args.plots:
+        written += save_figures(all_figures(result), Path(args.plots), overwrite=args.overwrite)
+    summary = {**result.summary(), "written": [str(p) for p in written],
+               "skipped": [str(p) for p, _ in result.folder.skipped]}
+    if args.json:
+        print_json(summary)
+    else:
+        m = result.model
+        print(f"CSF (Eq. 6): a = {m.csf.a:.3f}, f0 = {m.csf.f0:.5f}, p = {m.csf.p:.3f} (peak {m.csf.peak_cpd():.2f} cpd)")
+        print(f"masking (Eq. 7): k1*k2^s = {m.masking.gain:.4f}, s = {m.masking.s:.3f}, b = {m.masking.b:.3f}")
+        info = result.slope_info
+        if info:
+            ci = info.get("beta_ci95")
+            print(f"slope (Eq. 11): beta = {m.psychometric.beta:.3f}" + (f" [95 % {ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")
+                  + (f" (ML {info['beta_ml']:.3f}, bias x{info['bias_ratio']:.3f})" if "bias_ratio" in info else ""))
+        for p in written:
+            print(f"wrote {p}")
+    return 0
