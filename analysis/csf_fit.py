@@ -42,6 +42,12 @@ class CSFFit:
     rms_residual: float
 
 
+#: Search box in the fitted coordinates (log(1 - a), log f0, log p): 1 - a in [1e-3, 1e4],
+#: f0 in [1e-6, 10] cpd, p in [0.05, 5].  Wide enough for any plausible CSF; it keeps a < 1 when the
+#: data prefer a CSF with (almost) no sensitivity at 0 cpd, where 1 - a -> 0.
+_BOUNDS = (np.log([1e-3, 1e-6, 0.05]), np.log([1e4, 10.0, 5.0]))
+
+
 def _unpack(theta: np.ndarray) -> tuple[float, float, float]:
     # a < 1 via 1 - a = exp(theta0); f0, p > 0 via logs
     return 1.0 - np.exp(theta[0]), np.exp(theta[1]), np.exp(theta[2])
@@ -78,7 +84,7 @@ def fit_csf(frequency_cpd, log10_sensitivity, se=None, *, start: CSF | None = No
     # A few starts around the paper's values: the three parameters trade off along a ridge.
     for scale_f0, p0 in ((1.0, s0.p), (3.0, s0.p), (0.3, s0.p), (1.0, s0.p * 1.3), (1.0, s0.p * 0.75)):
         theta0 = np.array([np.log(1.0 - s0.a), np.log(s0.f0 * scale_f0), np.log(p0)])
-        res = least_squares(residuals, theta0, method="trf", x_scale="jac", max_nfev=2000)
+        res = least_squares(residuals, theta0, method="trf", x_scale="jac", max_nfev=2000, bounds=_BOUNDS)
         if best is None or res.cost < best.cost:
             best = res
     a, f0, p = _unpack(best.x)
