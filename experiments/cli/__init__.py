@@ -19,7 +19,7 @@ import sys
 from jnd.errors import JndlabError
 
 #: Sub-command modules, in the order ``jndlab --help`` lists them.
-COMMANDS: tuple[str, ...] = ("profile", "render", "fit")
+COMMANDS: tuple[str, ...] = ("profile", "render", "fit", "ratings")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"jndlab {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (JndlabError, ValueError, OSError) as exc:
         if os.environ.get("JNDLAB_DEBUG") == "1":
             raise
