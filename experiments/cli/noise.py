@@ -1,0 +1,159 @@
+"""``jndlab noise MESH --method jnd|roughness|uniform --level B -o OUT``: modulated random noise (paper §5.1, Eq. 13)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .common import add_model_args, add_viewing_args, positive_float, positive_int
+
+
+def _level(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--level {text!r}: expected a number") from None
+    if not (value >= 0) or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--level {text!r}: expected a finite number >= 0")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed {text!r}: expected a whole number >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed {text!r}: expected a whole number >= 0")
+    return value
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "noise",
+        help="add uniform, roughness- or JND-modulated random noise to a mesh (paper Eq. 13)",
+        description="v' = v + rnd * M(v) * dir with rnd = +-1 and dir the vertex normal or a random direction "
+        "(both from --seed), and M = beta (uniform, model units), beta * roughness (FMPD local roughness, "
+        "model units per radian) or beta * JND (dimensionless beta; the JND in the direction each vertex is "
+        "moved, light-independent by default). Without --match-mrms, --level is that beta. With --match-mrms, "
+        "--level is the JND level and the uniform and roughness betas are fitted so that their MRMS is "
+        "--mrms-ratio times the JND noise's (paper §5.1); the MRMS of all three is printed and the mesh of "
+        "--method is written. Output: OUT.ply with vertex properties 'magnitude', 'sign' and 'modulation'.",
+    )
+    p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL)")
+    p.add_argument("-o", "--output", required=True, help="output .ply (the extension is added when missing)")
+    p.add_argument("--method", choices=("jnd", "roughness", "uniform"), default="jnd", help="modulation (default jnd)")
+    p.add_argument("--level", type=_level, required=True, metavar="BETA", help="noise level beta (see above)")
+    p.add_argument("--direction", choices=("normal", "random"), default="normal",
+                   help="noise direction (default normal)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the signs and random directions (default 0)")
+    p.add_argument("--match-mrms", action="store_true",
+                   help="fit the uniform and roughness betas to the JND noise of --level by MRMS (paper §5.1)")
+    p.add_argument("--mrms-ratio", type=positive_float, default=0.95,
+                   help="with --match-mrms: target MRMS of the uniform and roughness noises as a fraction of the "
+                   "JND noise's (default 0.95, in (0, 1])")
+    p.add_argument("--samples", type=positive_int, default=200_000,
+                   help="surface samples per mesh for the MRMS (default 200000)")
+    add_viewing_args(p)
+    add_model_args(p, light_default="independent")
+    p.add_argument("--json", action="store_true", help="print one JSON object with the summary")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=run)
+
+
+def _output(path_text: str, overwrite: bool) -> Path:
+    out = Path(path_text)
+    if out.suffix == "":
+        out = out.with_suffix(".ply")
+    if out.suffix.lower() != ".ply":
+        raise ValueError(f"-o {path_text}: expected a .ply output (the mesh with per-vertex properties)")
+    if out.exists() and not overwrite:
+        raise ValueError(f"{out}: already exists (pass --overwrite to replace it)")
+    if not out.parent.exists():
+        raise ValueError(f"{out.parent}: output folder does not exist")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from jnd.mesh import load_mesh
+    from jnd.mrms import MrmsReference
+    from jnd.noise import NoiseOptions, add_noise, match_mrms
+    from jnd.profile import Profiler
+
+    from ..outputs import write_values
+    from .common import display_from_args, model_from_args, print_json
+
+    out = _output(args.output, args.overwrite)
+    if not (0 < args.mrms_ratio <= 1):
+        raise ValueError(f"--mrms-ratio {args.mrms_ratio!r}: must be in (0, 1]")
+    mesh = load_mesh(args.mesh)
+    profiler = Profiler(mesh, display=display_from_args(args), fov_deg=args.fov_deg,
+                        camera_distance=args.camera_distance, model=model_from_args(args))
+    common = dict(direction=args.direction, seed=args.seed, light=args.light, n_lights=args.lights)
+    reference = MrmsReference(mesh, n_samples=args.samples, seed=0)
+    table = {}
+    if args.match_mrms:
+        jnd_opts = NoiseOptions(method="jnd", level=args.level, **common)
+        jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
+        jnd_m = reference.mrms(jnd_noise.mesh)
+        results = {"jnd": (jnd_noise, jnd_m)}
+        for method in ("uniform", "roughness"):
+            mr = match_mrms(mesh, method, jnd_options=jnd_opts, ratio=args.mrms_ratio, profiler=profiler,
+                            jnd_noise=jnd_noise, reference=reference)
+            results[method] = (mr.noise, mr.mrms)
+        for method, (nz, mm) in results.items():
+            table[method] = {"beta": nz.options.level, "mrms": mm.mrms, "mrms_stderr": mm.stderr}
+        noise, mrms_result = results[args.method]
+        largest = max(table, key=lambda k: table[k]["mrms"])
+    else:
+        noise = add_noise(mesh, options=NoiseOptions(method=args.method, level=args.level, **common), profiler=profiler)
+        mrms_result = reference.mrms(noise.mesh)
+        largest = None
+    ref = profiler.topology.file_to_merged >= 0
+    values = {
+        "magnitude": noise.magnitude,
+        "sign": noise.signs.astype(np.int32),
+        "modulation": np.where(ref, noise.modulation, np.nan),
+    }
+    write_values(out, noise.mesh, values, overwrite=args.overwrite)
+    mag = noise.magnitude[ref]
+    summary = {
+        "mesh": str(args.mesh),
+        "output": str(out),
+        "method": args.method,
+        "beta": noise.options.level,
+        "direction": args.direction,
+        "seed": args.seed,
+        "light": args.light if isinstance(args.light, str) else list(map(float, args.light)),
+        "magnitude_min": float(mag.min()),
+        "magnitude_median": float(np.median(mag)),
+        "magnitude_max": float(mag.max()),
+        "jnd_search": noise.counts,
+        "mrms": mrms_result.to_dict(),
+    }
+    if args.match_mrms:
+        summary["match_mrms"] = {"jnd_level": args.level, "ratio": args.mrms_ratio, "methods": table,
+                                 "largest_mrms": largest}
+    if args.json:
+        print_json(summary)
+        return 0
+    units = {"jnd": "(dimensionless)", "uniform": "model units", "roughness": "model units per radian"}
+    print(f"{args.mesh}: {args.method} noise along the {args.direction} direction, seed {args.seed}, "
+          f"beta = {noise.options.level:.6g} {units[args.method]}")
+    print(f"displacement magnitude (model units): min {mag.min():.4g}, median {np.median(mag):.4g}, max {mag.max():.4g}")
+    if noise.counts.get("at_bound"):
+        print(f"{noise.counts['at_bound']} vertices invisible up to the search bound: displaced by beta times the bound")
+    if args.match_mrms:
+        print(f"MRMS matching at JND level {args.level:g} (target: {args.mrms_ratio:g} x the JND noise's MRMS; "
+              f"{mrms_result.n_samples} samples per mesh):")
+        for method in ("jnd", "roughness", "uniform"):
+            row = table[method]
+            print(f"  {method:9s} beta = {row['beta']:.6g}  MRMS = {row['mrms']:.6g} +- {row['mrms_stderr']:.2g}")
+        print(f"largest MRMS: {largest}")
+    else:
+        print(f"MRMS against the input: {mrms_result.mrms:.6g} +- {mrms_result.stderr:.2g} of the bounding-box "
+              f"diagonal ({mrms_result.n_samples} samples per mesh)")
+    print(f"wrote {out}")
+    return 0
