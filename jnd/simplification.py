@@ -20,7 +20,9 @@ Choices the paper leaves open, made here:
 - **Vertex placement.** Eq. (17) exactly.  Note that it minimises Eq. (16) along the edge but does
   not always put ``vn`` inside ``A ∩ B`` (Fig. 14): when the two JNDs differ, the endpoint with
   the larger JND may move up to about 1.21 times its JND (``(1 + r) / (1 + r**2)`` at
-  ``r = jnd_2 / jnd_1 = sqrt(2) - 1``).  We follow the paper.
+  ``r = jnd_2 / jnd_1 = sqrt(2) - 1``).  We follow the paper: clamping ``vn`` into ``A ∩ B`` was
+  tried and gave a slightly *higher* score S against the original (bimba.off: 0.2775 vs 0.2730;
+  spot.obj: 0.0765 vs 0.0730), so it is not offered.
 - **Order and local updates.** Collapses are applied in *rounds*: the candidates (cost ``<= 0``)
   are visited in increasing cost, and one is collapsed when it is valid (below) and none of its
   endpoints lies in the *influence set* of a collapse already made in the round — the closed 1-rings
@@ -157,6 +159,24 @@ class SimplificationResult:
             "seconds": self.seconds,
             "settings": self.settings,
         }
+
+
+# --------------------------------------------------------------------------- Eqs. 15 and 17
+
+
+def edge_cost(jnd_1, jnd_2, length):
+    """Eq. (15) for edges of ``length`` whose endpoints tolerate ``jnd_1``, ``jnd_2`` along the edge.
+
+    ``c = v1v2 . v1'v2' / ||v1v2||**2 = 1 - (jnd_1 + jnd_2) / length`` (all arrays of the same
+    shape, model units); ``c <= 0`` means the collapse is invisible.
+    """
+    return 1.0 - (np.asarray(jnd_1, dtype=np.float64) + np.asarray(jnd_2, dtype=np.float64)) / np.asarray(length)
+
+
+def collapse_fraction(jnd_1, jnd_2):
+    """Eq. (17): ``||v1 vn|| / ||v1 v2|| = jnd_1**2 / (jnd_1**2 + jnd_2**2)``, the minimiser of Eq. (16) on the edge."""
+    j1 = np.asarray(jnd_1, dtype=np.float64) ** 2
+    return j1 / (j1 + np.asarray(jnd_2, dtype=np.float64) ** 2)
 
 
 # --------------------------------------------------------------------------- validity
@@ -479,7 +499,6 @@ def simplify(
     camera: Camera | None = None,
     model: PerceptualModel | None = None,
     progress: bool = False,
-    _max_per_round: int | None = None,
 ) -> SimplificationResult:
     """JND-driven simplification (§6.1): collapse edges cheapest first while the cost (Eq. 15) is <= 0.
 
@@ -567,20 +586,18 @@ def simplify(
         has_rev = key[rev] == ev * np.int64(n) + eu
         eu, ev, j_uv, j_vu = eu[has_rev], ev[has_rev], j_uv[has_rev], val[rev[has_rev]]
         length = np.linalg.norm(pos[ev] - pos[eu], axis=1)
-        cost = 1.0 - (j_uv + j_vu) / length
+        cost = edge_cost(j_uv, j_vu, length)
         cand = np.flatnonzero(cost <= 0.0) if target is None else np.arange(cost.size)
         cand = cand[np.argsort(cost[cand], kind="stable")]
         if cand.size == 0:
             stopped = "jnd" if target is None else "no valid collapse"
             break
         a, b = eu[cand], ev[cand]
-        w = (j_uv[cand] ** 2 / (j_uv[cand] ** 2 + j_vu[cand] ** 2))[:, None]  # Eq. (17)
+        w = collapse_fraction(j_uv[cand], j_vu[cand])[:, None]  # Eq. (17)
         p = pos[a] + w * (pos[b] - pos[a])
         lock[:] = False
         mark[:] = 0
         max_accept = n_alive - target if target is not None else cand.size
-        if _max_per_round is not None:
-            max_accept = min(max_accept, _max_per_round)
         accepted = _select(a, b, np.ascontiguousarray(p), faces, vf_ptr, vf_idx, pos, normals0, int(max_accept),
                            lock, mark)
         k = int(accepted.sum())

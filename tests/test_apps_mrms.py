@@ -1,0 +1,129 @@
+"""MRMS and exact closest points (jnd.mrms)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jnd.mesh import Mesh, load_mesh
+from jnd.mrms import (
+    MrmsReference,
+    _closest_on_triangle,
+    face_areas,
+    mrms,
+    sample_surface,
+    surface_index,
+)
+
+
+def grid(n: int = 20, size: float = 1.0) -> Mesh:
+    """A flat n x n square grid in the z = 0 plane, normals +z."""
+    xs = np.linspace(0.0, size, n + 1)
+    x, y = np.meshgrid(xs, xs, indexing="ij")
+    v = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(v.shape[0]).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return Mesh(v, f, "grid")
+
+
+def brute_force(points, mesh):
+    tri = mesh.vertices[mesh.faces]
+    out = np.empty(len(points))
+    for i, p in enumerate(points):
+        out[i] = min(np.linalg.norm(p - np.array(_closest_on_triangle(p[0], p[1], p[2], t[0], t[1], t[2]))) for t in tri)
+    return out
+
+
+def test_closest_on_triangle_regions():
+    # Hand derivation on the unit right triangle (0,0,0), (1,0,0), (0,1,0): the seven Voronoi regions.
+    a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0.0, 1, 0])
+    cases = {
+        (-1.0, -1.0, 2.0): (0, 0, 0),        # vertex a
+        (2.0, -0.5, 0.0): (1, 0, 0),         # vertex b
+        (-0.5, 3.0, 0.0): (0, 1, 0),         # vertex c
+        (0.5, -2.0, 1.0): (0.5, 0, 0),       # edge ab
+        (-2.0, 0.25, 0.0): (0, 0.25, 0),     # edge ac
+        (1.0, 1.0, 0.0): (0.5, 0.5, 0),      # edge bc
+        (0.2, 0.3, -5.0): (0.2, 0.3, 0),     # interior: the projection
+    }
+    for p, q in cases.items():
+        np.testing.assert_allclose(_closest_on_triangle(*p, a, b, c), q, atol=1e-15)
+
+
+def test_closest_on_degenerate_triangle_uses_its_edges():
+    a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([2.0, 0, 0])  # collinear
+    np.testing.assert_allclose(_closest_on_triangle(1.5, 1.0, 0.0, a, b, c), (1.5, 0, 0), atol=1e-15)
+
+
+def test_closest_points_match_brute_force(mesh_path, rng):
+    mesh = load_mesh(mesh_path("cow.obj"))
+    lo, hi = mesh.bounds()
+    # Points near, on and far from the surface (up to 30 % of the box outside it).
+    pts = lo + (hi - lo) * (rng.random((150, 3)) * 1.6 - 0.3)
+    d, face, closest = surface_index(mesh).closest_points(pts)
+    np.testing.assert_allclose(d, brute_force(pts, mesh), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(closest - pts, axis=1), d, atol=1e-12)
+    assert face.min() >= 0
+
+
+def test_sampling_is_stratified_by_area(rng):
+    mesh = grid(4)
+    pts, face = sample_surface(mesh, 10_000, rng)
+    expected = 10_000 * face_areas(mesh) / face_areas(mesh).sum()
+    counts = np.bincount(face, minlength=mesh.n_faces)
+    assert np.all((counts == np.floor(expected)) | (counts == np.ceil(expected)))
+    assert np.all(np.abs(pts[:, 2]) == 0) and pts[:, :2].min() >= 0 and pts[:, :2].max() <= 1
+
+
+def test_mrms_of_a_mesh_with_itself_is_zero(mesh_path):
+    mesh = load_mesh(mesh_path("bimba.off"))
+    r = mrms(mesh, mesh, n_samples=20_000)
+    # Zero up to the rounding of the sample positions (coordinates ~1, float64 eps 2.2e-16).
+    assert r.mrms <= 1e-15 and r.a_to_b.rms <= 1e-15 and r.b_to_a.rms <= 1e-15
+
+
+@pytest.mark.parametrize("t_rel", [1e-4, 1e-3, 1e-2])
+def test_translation_along_a_flat_faces_normal_gives_t(t_rel):
+    # Every point of a plane is at distance t from its copy translated by t along the normal
+    # (the copy covers the same x-y square), so MRMS = t / diagonal of the union box.
+    mesh = grid(16, size=2.0)
+    diag = mesh.diagonal()
+    t = t_rel * diag
+    moved = mesh.with_vertices(mesh.vertices + [0.0, 0.0, t])
+    r = mrms(mesh, moved, n_samples=20_000)
+    assert r.mrms == pytest.approx(t_rel, rel=0.01)
+    assert r.mrms_abs == pytest.approx(t, rel=1e-9)
+    assert r.diagonal == pytest.approx(np.hypot(diag, t), rel=1e-12)
+
+
+def test_mrms_is_symmetric_exactly(mesh_path, rng):
+    mesh = load_mesh(mesh_path("cow.obj"))
+    other = mesh.with_vertices(mesh.vertices + rng.normal(scale=1e-3 * mesh.diagonal(), size=mesh.vertices.shape))
+    ab = mrms(mesh, other, n_samples=20_000, seed=3)
+    ba = mrms(other, mesh, n_samples=20_000, seed=3)
+    assert ab.mrms == ba.mrms
+    assert ab.a_to_b.rms == ba.b_to_a.rms and ab.b_to_a.rms == ba.a_to_b.rms
+
+
+def test_mrms_error_estimate_covers_the_seed_to_seed_spread(mesh_path, rng):
+    mesh = load_mesh(mesh_path("cow.obj"))
+    other = mesh.with_vertices(mesh.vertices + rng.normal(scale=1e-3 * mesh.diagonal(), size=mesh.vertices.shape))
+    results = [mrms(mesh, other, n_samples=5_000, seed=s) for s in range(8)]
+    values = np.array([r.mrms for r in results])
+    assert values.std(ddof=1) <= 2.0 * np.mean([r.stderr for r in results])
+    assert all(4_800 < r.a_to_b.n_samples < 5_200 for r in results)
+
+
+def test_reference_reuse_equals_mrms(mesh_path, rng):
+    mesh = load_mesh(mesh_path("cow.obj"))
+    other = mesh.with_vertices(mesh.vertices + rng.normal(scale=1e-3, size=mesh.vertices.shape))
+    assert MrmsReference(mesh, n_samples=5_000, seed=2).mrms(other).mrms == mrms(mesh, other, n_samples=5_000, seed=2).mrms
+
+
+def test_bad_sample_counts_are_refused():
+    mesh = grid(2)
+    with pytest.raises(ValueError, match=r"n_samples=10: must be an integer >= 100"):
+        mrms(mesh, mesh, n_samples=10)
+    with pytest.raises(ValueError, match=r"zero area"):
+        sample_surface(Mesh(np.zeros((3, 3)), [[0, 1, 2]]), 100, np.random.default_rng(0))
