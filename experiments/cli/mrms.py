@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import positive_int
+from .noise import number
 
 
 def register(sub) -> None:
@@ -17,9 +17,9 @@ def register(sub) -> None:
     )
     p.add_argument("a", help="first mesh (OBJ, PLY, OFF or STL)")
     p.add_argument("b", help="second mesh")
-    p.add_argument("--samples", type=positive_int, default=200_000,
+    p.add_argument("--samples", default="200000",
                    help="surface samples per mesh (default 200000; at least 100)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--seed", default="0", help="sampling seed (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -30,10 +30,8 @@ def run(args: argparse.Namespace) -> int:
 
     from .common import print_json
 
-    if args.samples < 100:
-        raise ValueError(f"--samples {args.samples}: must be at least 100")
-    if args.seed < 0:
-        raise ValueError(f"--seed {args.seed}: must be >= 0")
+    args.samples = number("--samples", args.samples, kind=int, minimum=100)
+    args.seed = number("--seed", args.seed, kind=int, minimum=0)
     a = load_mesh(args.a)
     b = load_mesh(args.b)
     r = mrms(a, b, n_samples=args.samples, seed=args.seed)

@@ -5,27 +5,31 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_model_args, add_viewing_args, positive_float, positive_int
+from .common import add_model_args, add_viewing_args
 
 
-def _level(text: str) -> float:
+def number(option: str, text: str, *, kind=float, minimum=None, above=None, maximum=None):
+    """Parse a CLI number, raising a one-line ValueError that names the option, the value and what is allowed."""
+    what = "a whole number" if kind is int else "a number"
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--level {text!r}: expected a number") from None
-    if not (value >= 0) or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"--level {text!r}: expected a finite number >= 0")
+        value = kind(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{option} {text!r}: expected {what}") from None
+    if kind is float and not (value == value and abs(value) != float("inf")):
+        raise ValueError(f"{option} {text!r}: expected a finite number")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{option} {text!r}: must be >= {minimum}")
+    if above is not None and not value > above:
+        raise ValueError(f"{option} {text!r}: must be > {above}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{option} {text!r}: must be <= {maximum}")
     return value
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed {text!r}: expected a whole number >= 0") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed {text!r}: expected a whole number >= 0")
-    return value
+def choice(option: str, text: str, allowed) -> str:
+    if text not in allowed:
+        raise ValueError(f"{option} {text!r}: expected one of {', '.join(allowed)}")
+    return text
 
 
 def register(sub) -> None:
@@ -42,17 +46,16 @@ def register(sub) -> None:
     )
     p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL)")
     p.add_argument("-o", "--output", required=True, help="output .ply (the extension is added when missing)")
-    p.add_argument("--method", choices=("jnd", "roughness", "uniform"), default="jnd", help="modulation (default jnd)")
-    p.add_argument("--level", type=_level, required=True, metavar="BETA", help="noise level beta (see above)")
-    p.add_argument("--direction", choices=("normal", "random"), default="normal",
-                   help="noise direction (default normal)")
-    p.add_argument("--seed", type=_seed, default=0, help="seed of the signs and random directions (default 0)")
+    p.add_argument("--method", default="jnd", metavar="jnd|roughness|uniform", help="modulation (default jnd)")
+    p.add_argument("--level", required=True, metavar="BETA", help="noise level beta (see above)")
+    p.add_argument("--direction", default="normal", metavar="normal|random", help="noise direction (default normal)")
+    p.add_argument("--seed", default="0", help="seed of the signs and random directions (default 0)")
     p.add_argument("--match-mrms", action="store_true",
                    help="fit the uniform and roughness betas to the JND noise of --level by MRMS (paper §5.1)")
-    p.add_argument("--mrms-ratio", type=positive_float, default=0.95,
+    p.add_argument("--mrms-ratio", default="0.95",
                    help="with --match-mrms: target MRMS of the uniform and roughness noises as a fraction of the "
                    "JND noise's (default 0.95, in (0, 1])")
-    p.add_argument("--samples", type=positive_int, default=200_000,
+    p.add_argument("--samples", default="200000",
                    help="surface samples per mesh for the MRMS (default 200000)")
     add_viewing_args(p)
     add_model_args(p, light_default="independent")
@@ -85,9 +88,13 @@ def run(args: argparse.Namespace) -> int:
     from ..outputs import write_values
     from .common import display_from_args, model_from_args, print_json
 
+    args.method = choice("--method", args.method, ("jnd", "roughness", "uniform"))
+    args.direction = choice("--direction", args.direction, ("normal", "random"))
+    args.level = number("--level", args.level, minimum=0)
+    args.seed = number("--seed", args.seed, kind=int, minimum=0)
+    args.mrms_ratio = number("--mrms-ratio", args.mrms_ratio, above=0, maximum=1)
+    args.samples = number("--samples", args.samples, kind=int, minimum=100)
     out = _output(args.output, args.overwrite)
-    if not (0 < args.mrms_ratio <= 1):
-        raise ValueError(f"--mrms-ratio {args.mrms_ratio!r}: must be in (0, 1]")
     mesh = load_mesh(args.mesh)
     profiler = Profiler(mesh, display=display_from_args(args), fov_deg=args.fov_deg,
                         camera_distance=args.camera_distance, model=model_from_args(args))

@@ -18,13 +18,13 @@ def bits_spec(text: str) -> list[int]:
         part = part.strip()
         m = re.fullmatch(r"(\d+)(?:\s*-\s*(\d+))?", part)
         if not m:
-            raise argparse.ArgumentTypeError(f"--bits {text!r}: expected N, LO-HI or a comma-separated list, e.g. 6-16")
+            raise ValueError(f"--bits {text!r}: expected N, LO-HI or a comma-separated list, e.g. 6-16")
         lo = int(m.group(1))
         hi = int(m.group(2)) if m.group(2) else lo
         if lo > hi:
-            raise argparse.ArgumentTypeError(f"--bits {text!r}: range {lo}-{hi} is empty (LO must be <= HI)")
+            raise ValueError(f"--bits {text!r}: range {lo}-{hi} is empty (LO must be <= HI)")
         if lo < 1 or hi > MAX_BITS:
-            raise argparse.ArgumentTypeError(f"--bits {text!r}: bits per coordinate must be in [1, {MAX_BITS}]")
+            raise ValueError(f"--bits {text!r}: bits per coordinate must be in [1, {MAX_BITS}]")
         out.update(range(lo, hi + 1))
     return sorted(out)
 
@@ -38,7 +38,7 @@ def register(sub) -> None:
         "light-independent by default), and report the optimal level: the lowest with S < 1.",
     )
     p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL)")
-    p.add_argument("--bits", type=bits_spec, default=list(range(6, 17)), metavar="LO-HI",
+    p.add_argument("--bits", default="6-16", metavar="LO-HI",
                    help="bits per coordinate to evaluate: N, LO-HI or a list (default 6-16)")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="plot S versus bits (like the paper's Fig. 17)")
     add_viewing_args(p)
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .common import display_from_args, model_from_args, print_json
 
+    args.bits = bits_spec(args.bits)
     plot = None
     if args.plot is not None:
         plot = Path(args.plot)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_model_args, add_viewing_args, positive_int
+from .common import add_model_args, add_viewing_args
+from .noise import number
 
 
 def register(sub) -> None:
@@ -19,7 +20,7 @@ def register(sub) -> None:
     )
     p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL): manifold and consistently oriented")
     p.add_argument("-o", "--output", required=True, help="output .ply (the extension is added when missing)")
-    p.add_argument("--target-vertices", type=positive_int, default=None, metavar="N",
+    p.add_argument("--target-vertices", default=None, metavar="N",
                    help="collapse until N vertices remain, past the JND stop if needed (N >= 4)")
     add_viewing_args(p)
     add_model_args(p, light_default="independent")
@@ -46,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{out}: already exists (pass --overwrite to replace it)")
     if not out.parent.exists():
         raise ValueError(f"{out.parent}: output folder does not exist")
-    if args.target_vertices is not None and args.target_vertices < 4:
-        raise ValueError(f"--target-vertices {args.target_vertices}: must be at least 4")
+    if args.target_vertices is not None:
+        args.target_vertices = number("--target-vertices", args.target_vertices, kind=int, minimum=4)
     mesh = load_mesh(args.mesh)
     display = display_from_args(args)
     camera = Camera.framing(build_topology(mesh).bounds(), fov_deg=args.fov_deg, distance=args.camera_distance,

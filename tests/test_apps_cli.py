@@ -1,0 +1,128 @@
+"""``jndlab noise|mrms|simplify|quantize`` through the real command line (subprocess)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jnd.mesh import load_mesh
+
+REPO_ARGS = [sys.executable, "-m", "experiments.cli"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run([*REPO_ARGS, *map(str, args)], capture_output=True, text=True, timeout=600,
+                          cwd=cwd or str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+
+
+def one_line_error(proc, command: str, pattern: str) -> None:
+    import re
+
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"jndlab {command}: error: "), lines[0]
+    assert re.search(pattern, lines[0]), lines[0]
+    assert proc.stdout == ""
+
+
+def test_noise_writes_the_mesh_and_reports(mesh_path, tmp_path):
+    out = tmp_path / "n.ply"
+    proc = run("noise", mesh_path("cow.obj"), "--method", "jnd", "--level", "1", "--direction", "random",
+               "--seed", "3", "-o", out, "--samples", "20000", "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["method"] == "jnd" and s["beta"] == 1.0 and s["mrms"]["n_samples_requested"] == 20000
+    noisy, orig = load_mesh(out), load_mesh(mesh_path("cow.obj"))
+    np.testing.assert_array_equal(noisy.faces, orig.faces)
+    d = np.linalg.norm(noisy.vertices - orig.vertices, axis=1)
+    assert d.max() == pytest.approx(s["magnitude_max"], rel=1e-9)
+    import trimesh
+
+    props = trimesh.load(out, process=False).metadata["_ply_raw"]["vertex"]["data"]
+    np.testing.assert_allclose(props["magnitude"], d, rtol=1e-6)  # stored as float32
+    assert set(np.unique(props["sign"])) == {-1, 1}
+    # An existing output is never replaced without --overwrite.
+    again = run("noise", mesh_path("cow.obj"), "--level", "1", "-o", out)
+    one_line_error(again, "noise", r"already exists \(pass --overwrite")
+
+
+def test_noise_match_mrms_prints_the_three_mrms(mesh_path, tmp_path):
+    proc = run("noise", mesh_path("cow.obj"), "--method", "roughness", "--level", "1", "--match-mrms",
+               "--samples", "20000", "-o", tmp_path / "r.ply")
+    assert proc.returncode == 0, proc.stderr
+    text = proc.stdout
+    assert "largest MRMS: jnd" in text
+    rows = {line.split()[0]: float(line.split("MRMS = ")[1].split()[0]) for line in text.splitlines()
+            if "MRMS = " in line and line.startswith("  ")}
+    assert set(rows) == {"jnd", "roughness", "uniform"}
+    assert rows["jnd"] > rows["roughness"] and rows["jnd"] > rows["uniform"]
+
+
+def test_mrms_cli(mesh_path, tmp_path):
+    a = mesh_path("cow.obj")
+    proc = run("mrms", a, a, "--samples", "5000", "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["mrms"] <= 1e-15 and s["a_to_b"]["n_samples"] > 4000
+    text = run("mrms", a, a, "--samples", "5000").stdout
+    assert text.startswith("MRMS = ") and "samples" in text
+
+
+def test_simplify_cli(mesh_path, tmp_path):
+    out = tmp_path / "s"
+    proc = run("simplify", mesh_path("spot.obj"), "-o", out, "--lights", "8", "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["stopped"] == "jnd" and s["vertices_after"] < s["vertices_before"] == 2930
+    assert s["output_check"]["valid_manifold"] and s["seconds"] > 0
+    assert load_mesh(tmp_path / "s.ply").n_vertices == s["vertices_after"]
+
+
+def test_quantize_cli_table_and_plot(mesh_path, tmp_path):
+    png = tmp_path / "q.png"
+    proc = run("quantize", mesh_path("bimba.off"), "--bits", "9-12", "--plot", png)
+    assert proc.returncode == 0, proc.stderr
+    assert "optimal: 11 bpc" in proc.stdout and "<- optimal" in proc.stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    s = json.loads(run("quantize", mesh_path("bimba.off"), "--bits", "10,11", "--json").stdout)
+    assert s["bits"] == [10, 11] and s["optimal_bits"] == 11
+
+
+@pytest.mark.parametrize(
+    "args, command, pattern",
+    [
+        (["noise", "NOPE.obj", "--level", "1", "-o", "{tmp}/x.ply"], "noise", r"NOPE.obj: no such mesh file"),
+        (["noise", "{cow}", "--level", "-1", "-o", "{tmp}/x.ply"], "noise", r"--level '-1': must be >= 0"),
+        (["noise", "{cow}", "--level", "abc", "-o", "{tmp}/x.ply"], "noise", r"--level 'abc': expected a number"),
+        (["noise", "{cow}", "--level", "1", "--method", "gauss", "-o", "{tmp}/x.ply"], "noise",
+         r"--method 'gauss': expected one of jnd, roughness, uniform"),
+        (["noise", "{cow}", "--level", "1", "--direction", "up", "-o", "{tmp}/x.ply"], "noise",
+         r"--direction 'up': expected one of normal, random"),
+        (["noise", "{cow}", "--level", "1", "--seed", "-2", "-o", "{tmp}/x.ply"], "noise", r"--seed '-2': must be >= 0"),
+        (["noise", "{cow}", "--level", "1", "--match-mrms", "--mrms-ratio", "1.5", "-o", "{tmp}/x.ply"], "noise",
+         r"--mrms-ratio '1.5': must be <= 1"),
+        (["noise", "{cow}", "--level", "1", "-o", "{tmp}/x.obj"], "noise", r"expected a \.ply output"),
+        (["noise", "{cow}", "--level", "1", "-o", "{tmp}/missing/x.ply"], "noise", r"output folder does not exist"),
+        (["mrms", "{cow}", "NOPE.off"], "mrms", r"NOPE.off: no such mesh file"),
+        (["mrms", "{cow}", "{cow}", "--samples", "10"], "mrms", r"--samples '10': must be >= 100"),
+        (["simplify", "{cow}", "-o", "{tmp}/s.ply"], "simplify",
+         r"simplification needs a manifold, consistently oriented mesh \(1 nonmanifold vertices\)"),
+        (["simplify", "{spot}", "-o", "{tmp}/s.ply", "--target-vertices", "2"], "simplify",
+         r"--target-vertices '2': must be >= 4"),
+        (["simplify", "{spot}", "-o", "{tmp}/s.ply", "--target-vertices", "x"], "simplify",
+         r"--target-vertices 'x': expected a whole number"),
+        (["quantize", "{cow}", "--bits", "16-6"], "quantize", r"--bits '16-6': range 16-6 is empty"),
+        (["quantize", "{cow}", "--bits", "six"], "quantize", r"--bits 'six': expected N, LO-HI"),
+        (["quantize", "{cow}", "--bits", "0-4"], "quantize", r"must be in \[1, 30\]"),
+        (["quantize", "{cow}", "--plot", "{tmp}/q.jpg"], "quantize", r"--plot .*q.jpg: expected a \.png file"),
+    ],
+)
+def test_bad_input_gives_one_line_errors(args, command, pattern, mesh_path, tmp_path):
+    fill = {"tmp": tmp_path, "cow": mesh_path("cow.obj"), "spot": mesh_path("spot.obj")}
+    proc = run(*[a.format(**fill) for a in args])
+    one_line_error(proc, command, pattern)
