@@ -133,6 +133,73 @@ def _normalise(v: np.ndarray) -> np.ndarray:
         return np.where(n > 0, v / n, 0.0)
 
 
+def face_normals(vertices, faces) -> np.ndarray:
+    """Unit normals of triangles by the right-hand rule on their winding ((m, 3); zero for zero-area faces)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    return _normalise(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
+
+
+def area_weighted_vertex_normals(vertices, faces) -> np.ndarray:
+    """Unit vertex normals, the area-weighted mean of the face normals ((n, 3); zero where no face)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    acc = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(acc, f[:, k], cross)
+    return _normalise(acc)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgePairing:
+    """Result of :func:`pair_faces`: the face pairs of a triangle list and its edge counts."""
+
+    pairs: np.ndarray          # (p, 4) int64 (e0, e1, a, b)
+    pair_faces: np.ndarray     # (p, 2) int64 indices of face A and face B
+    boundary_edges: int
+    nonmanifold_edges: int
+    inconsistent_edges: int
+    folded_pairs: int
+
+
+def pair_faces(faces, n_vertices: int | None = None) -> EdgePairing:
+    """Face pairs across the interior, manifold, consistently oriented edges of a triangle list.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Triangles (no degenerate ones: a repeated index makes a bogus edge).
+    n_vertices : int, optional
+        Number of vertices (default ``faces.max() + 1``).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    m = f.shape[0]
+    nu = int(n_vertices) if n_vertices is not None else (int(f.max()) + 1 if m else 0)
+    # Half-edges u -> v with the opposite corner w, for every face.
+    u = f[:, [0, 1, 2]].ravel()
+    v = f[:, [1, 2, 0]].ravel()
+    w = f[:, [2, 0, 1]].ravel()
+    hface = np.repeat(np.arange(m, dtype=np.int64), 3)
+    key = np.minimum(u, v) * np.int64(nu) + np.maximum(u, v)
+    order = np.argsort(key, kind="stable")
+    _, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    two = start[count == 2]
+    h1, h2 = order[two], order[two + 1]
+    consistent = (u[h1] == v[h2]) & (v[h1] == u[h2])
+    h1, h2 = h1[consistent], h2[consistent]
+    pairs = np.stack([u[h1], v[h1], w[h1], w[h2]], axis=1)
+    folded = pairs[:, 2] == pairs[:, 3]
+    return EdgePairing(
+        pairs=np.ascontiguousarray(pairs[~folded]),
+        pair_faces=np.ascontiguousarray(np.stack([hface[h1], hface[h2]], axis=1)[~folded]),
+        boundary_edges=int(np.sum(count == 1)),
+        nonmanifold_edges=int(np.sum(count > 2)),
+        inconsistent_edges=int(np.sum(~consistent)),
+        folded_pairs=int(folded.sum()),
+    )
+
+
 def build_topology(mesh: Mesh) -> Topology:
     """Merge duplicate vertices, drop degenerate faces, and build the face pairs and vertex incidence."""
     verts = mesh.vertices
@@ -168,32 +235,13 @@ def build_topology(mesh: Mesh) -> Topology:
     gfaces = mfaces[good]
     gcross = cross[good]
     garea2 = double_area[good]
-    face_normals = gcross / garea2[:, None]
+    unit_face_normals = gcross / garea2[:, None]
     m = gfaces.shape[0]
 
-    # Half-edges u -> v with the opposite corner w, for every good face.
+    pairing = pair_faces(gfaces, nu)
+    pairs = pairing.pairs
     u = gfaces[:, [0, 1, 2]].ravel()
     v = gfaces[:, [1, 2, 0]].ravel()
-    w = gfaces[:, [2, 0, 1]].ravel()
-    hface = np.repeat(np.arange(m), 3)
-    lo, hi = np.minimum(u, v), np.maximum(u, v)
-    key = lo * np.int64(nu) + hi
-    order = np.argsort(key, kind="stable")
-    key_s = key[order]
-    _, start, count = np.unique(key_s, return_index=True, return_counts=True)
-
-    # Edges of degenerate faces: they form no pair and make their neighbour's edge a boundary.
-    boundary_edges = int(np.sum(count == 1))
-    nonmanifold_edges = int(np.sum(count > 2))
-    two = start[count == 2]
-    h1, h2 = order[two], order[two + 1]
-    consistent = (u[h1] == v[h2]) & (v[h1] == u[h2])
-    inconsistent_edges = int(np.sum(~consistent))
-    h1, h2 = h1[consistent], h2[consistent]
-    pairs = np.stack([u[h1], v[h1], w[h1], w[h2]], axis=1)
-    folded = pairs[:, 2] == pairs[:, 3]
-    folded_pairs = int(folded.sum())
-    pairs = np.ascontiguousarray(pairs[~folded])
 
     # Vertex -> pairs incidence (each pair affects its four vertices).
     n_pairs = pairs.shape[0]
@@ -207,13 +255,10 @@ def build_topology(mesh: Mesh) -> Topology:
     np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
 
     # Area-weighted vertex normals and alpha_bar.
-    acc = np.zeros((nu, 3))
-    for k in range(3):
-        np.add.at(acc, gfaces[:, k], gcross)
-    vertex_normals = _normalise(acc)
+    vertex_normals = area_weighted_vertex_normals(positions, gfaces)
     corner_v = gfaces.ravel()
     corner_f = np.repeat(np.arange(m), 3)
-    cosang = np.clip(np.sum(vertex_normals[corner_v] * face_normals[corner_f], axis=1), -1.0, 1.0)
+    cosang = np.clip(np.sum(vertex_normals[corner_v] * unit_face_normals[corner_f], axis=1), -1.0, 1.0)
     ang_sum = np.bincount(corner_v, weights=np.arccos(cosang), minlength=nu)
     deg = np.bincount(corner_v, minlength=nu)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -229,17 +274,17 @@ def build_topology(mesh: Mesh) -> Topology:
         "unreferenced_vertices": int(n_file - ref_ids.size),
         "merged_vertices": int(ref_ids.size - nu),
         "degenerate_faces": int(degenerate.sum()),
-        "boundary_edges": boundary_edges,
-        "nonmanifold_edges": nonmanifold_edges,
-        "inconsistent_edges": inconsistent_edges,
-        "folded_pairs": folded_pairs,
+        "boundary_edges": pairing.boundary_edges,
+        "nonmanifold_edges": pairing.nonmanifold_edges,
+        "inconsistent_edges": pairing.inconsistent_edges,
+        "folded_pairs": pairing.folded_pairs,
         "pairs": int(n_pairs),
     }
     return Topology(
         positions=positions,
         file_to_merged=file_to_merged,
         faces=gfaces,
-        face_normals=face_normals,
+        face_normals=unit_face_normals,
         pairs=pairs,
         vertex_normals=vertex_normals,
         vertex_ptr=vertex_ptr,

@@ -21,60 +21,30 @@ from __future__ import annotations
 
 import numpy as np
 
+from jnd import topology
 from jnd.contrast import pair_contrast
 from jnd.display import Camera, Display, Viewing
 
 
-# --------------------------------------------------------------------------- normals
+# --------------------------------------------------------------------------- normals and face pairs
+# One implementation of each, the JND model's (jnd.topology), so that a stimulus's pairs and normals
+# are exactly those the model sees.
 
 
 def face_normals(vertices, faces) -> np.ndarray:
-    """Unit normals of triangles by the right-hand rule on their winding.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64, model units
-    faces : (m, 3) int
-
-    Returns
-    -------
-    (m, 3) float64
-        Unit normals; ``(0, 0, 0)`` for degenerate (zero-area) faces, which the renderer then
-        draws with luminance 0 (their Eq. 1 is undefined).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    norm = np.linalg.norm(cross, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > 0, cross / norm, 0.0)
+    """Unit normals of triangles by the right-hand rule on their winding ((m, 3); zero for zero-area
+    faces, which the renderer then draws with luminance 0: their Eq. 1 is undefined)."""
+    return topology.face_normals(vertices, faces)
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
-    """Area-weighted vertex normals ((n, 3) float64, unit; zero for unreferenced vertices).
-
-    The same definition as the JND model's default displacement direction (``jnd.topology``).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    acc = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(acc, f[:, k], cross)
-    norm = np.linalg.norm(acc, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > 0, acc / norm, 0.0)
-
-
-# --------------------------------------------------------------------------- face pairs
+    """Area-weighted vertex normals ((n, 3) float64, unit; zero for unreferenced vertices), the JND
+    model's default displacement direction."""
+    return topology.area_weighted_vertex_normals(vertices, faces)
 
 
 def face_pairs(faces) -> tuple[np.ndarray, np.ndarray]:
     """Face pairs across interior, consistently oriented, manifold edges.
-
-    Parameters
-    ----------
-    faces : (m, 3) int
 
     Returns
     -------
@@ -83,22 +53,8 @@ def face_pairs(faces) -> tuple[np.ndarray, np.ndarray]:
     pair_faces : (p, 2) int64
         Indices of face A and face B in ``faces``.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    m = f.shape[0]
-    u = f[:, [0, 1, 2]].ravel()
-    v = f[:, [1, 2, 0]].ravel()
-    w = f[:, [2, 0, 1]].ravel()
-    hface = np.repeat(np.arange(m, dtype=np.int64), 3)
-    n = int(f.max()) + 1 if m else 0
-    key = np.minimum(u, v) * np.int64(n) + np.maximum(u, v)
-    order = np.argsort(key, kind="stable")
-    _, start, count = np.unique(key[order], return_index=True, return_counts=True)
-    two = start[count == 2]
-    h1, h2 = order[two], order[two + 1]
-    consistent = (u[h1] == v[h2]) & (v[h1] == u[h2])
-    h1, h2 = h1[consistent], h2[consistent]
-    pairs = np.stack([u[h1], v[h1], w[h1], w[h2]], axis=1)
-    return pairs, np.stack([hface[h1], hface[h2]], axis=1)
+    pairing = topology.pair_faces(faces)
+    return pairing.pairs, pairing.pair_faces
 
 
 def pairs_of_vertex(pairs, vertex: int) -> np.ndarray:
