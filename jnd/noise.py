@@ -47,6 +47,7 @@ from .mrms import DEFAULT_SAMPLES, MrmsReference, MrmsResult
 from .perception import PerceptualModel
 from .profile import Profiler
 from .roughness import local_roughness_merged
+from .score import first_copies
 
 Method = Literal["uniform", "roughness", "jnd"]
 Direction = Literal["normal", "random"]
@@ -218,8 +219,6 @@ def add_noise(
         field_file[topo.file_to_merged < 0] = (0.0, 0.0, 1.0)
         jnd_file, counts = safe_jnd(profiler, field_file, light=options.light, n_lights=options.n_lights,
                                     upper_bound=options.upper_bound)
-        from .score import first_copies
-
         mod_m = jnd_file[first_copies(profiler)]
     mag_m = options.level * mod_m
     disp_m = (signs_m * mag_m)[:, None] * dirs_m

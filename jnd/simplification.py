@@ -63,6 +63,7 @@ from .mesh import Mesh
 from .mrms import surface_index
 from .perception import PerceptualModel
 from .profile import Profiler
+from .roughness import boundary_vertices
 from .score import ScoreResult, first_copies, jnd_score
 from .topology import build_topology
 
@@ -240,16 +241,14 @@ def manifold_report(mesh: Mesh) -> dict:
     bu, bw = u[order[one]], w[order[one]]
     if bu.size:
         bv = np.unique(np.concatenate([bu, bw]))
-        idx = {int(x): i for i, x in enumerate(bv)}
         ru = np.searchsorted(bv, bu)
         rw = np.searchsorted(bv, bw)
         g = coo_matrix((np.ones(ru.size), (ru, rw)), shape=(bv.size, bv.size))
         loops, _ = connected_components(g, directed=False)
-        del idx
     else:
         loops = 0
     fg = coo_matrix((np.ones(u.size), (u, w)), shape=(n, n))
-    n_comp, lab = connected_components(fg, directed=False)
+    _, lab = connected_components(fg, directed=False)
     components = int(np.unique(lab[used]).size)
     n_edges = int(uniq.size)
     report = {
@@ -535,8 +534,6 @@ def simplify(
     jnd = _EdgeJnd(original.display, cam, original.model, options.light, options.n_lights, upper)
 
     # Boundary vertices never move.
-    from .roughness import boundary_vertices
-
     interior = ~boundary_vertices(topo)
     normals0 = np.ascontiguousarray(topo.vertex_normals)
     alive = np.zeros(n, dtype=bool)

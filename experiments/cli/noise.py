@@ -114,6 +114,10 @@ def run(args: argparse.Namespace) -> int:
             table[method] = {"beta": nz.options.level, "mrms": mm.mrms, "mrms_stderr": mm.stderr}
         noise, mrms_result = results[args.method]
         largest = max(table, key=lambda k: table[k]["mrms"])
+        # Is the JND mesh's lead larger than twice the combined sampling error of each comparison?
+        j = table["jnd"]
+        resolved = all(j["mrms"] - table[m]["mrms"] > 2.0 * float(np.hypot(j["mrms_stderr"], table[m]["mrms_stderr"]))
+                       for m in ("uniform", "roughness"))
     else:
         noise = add_noise(mesh, options=NoiseOptions(method=args.method, level=args.level, **common), profiler=profiler)
         mrms_result = reference.mrms(noise.mesh)
@@ -142,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.match_mrms:
         summary["match_mrms"] = {"jnd_level": args.level, "ratio": args.mrms_ratio, "methods": table,
-                                 "largest_mrms": largest}
+                                 "largest_mrms": largest, "ordering_beyond_sampling_error": resolved}
     if args.json:
         print_json(summary)
         return 0
@@ -159,6 +163,9 @@ def run(args: argparse.Namespace) -> int:
             row = table[method]
             print(f"  {method:9s} beta = {row['beta']:.6g}  MRMS = {row['mrms']:.6g} +- {row['mrms_stderr']:.2g}")
         print(f"largest MRMS: {largest}")
+        if not resolved:
+            print("note: the MRMS differences are within twice their sampling error; raise --samples to resolve "
+                  "the ordering")
     else:
         print(f"MRMS against the input: {mrms_result.mrms:.6g} +- {mrms_result.stderr:.2g} of the bounding-box "
               f"diagonal ({mrms_result.n_samples} samples per mesh)")
