@@ -1,0 +1,744 @@
+"""Yes/No QUEST sessions (the paper's CSF and masking experiments, §3.3): conditions, stimuli, the trial loop, and who answers.
+
+One trial::
+
+    x = quest.next_intensity(method)              # log10 contrast, clamped to [min, max]_contrast
+    stimulus = build(condition, 10**x)           # stimuli.csf / stimuli.masking, for this viewport
+    dc = achieved contrast                        # csf: stimulus.contrast; masking: stimulus.delta_contrast
+    answer = presenter.trial(stimulus)            # a person at a glfw window, or a model observer
+    used = quest.update(log10(dc), answer)        # QUEST learns from what was shown, not what was asked
+    log.append(row)                               # flushed and fsynced before the next trial
+
+Conditions.  CSF: one per ``[[conditions]]`` frequency, ``t_guess`` from the protocol.  Masking: the
+protocol lists normalised mask contrasts ``c~`` and ``t_guess_norm``; with the CSF threshold
+``T_csf`` at the stimulus frequency (:mod:`experiments.csf_threshold`) the mask contrast is
+``c~ * T_csf`` and ``t_guess = t_guess_norm + log10(T_csf)``.  The resolved conditions are written to
+the sidecar at the start and read back from it on resume (a CSF session added meanwhile does not
+change a running masking session).
+
+Before the first trial every condition's stimulus is built once at ``quest.max_contrast`` (and the
+masking mask contrasts checked), so an unreachable setting is an error before anyone sits down.
+
+Presenters.  :class:`WindowPresenter` (human): a glfw window, full screen by default, with the
+instruction, pause and end screens drawn by Pillow; each trial is a blank ``intertrial_s``, then the
+pair (reference left, test right) until a yes/no key (or for ``stimulus_duration_s``, then blank);
+Esc pauses (resume, or abort: the log stays resumable and the sidecar says ``aborted``).  Keys
+pressed before the pair appeared are discarded.  The response time is the glfw time of the key
+event minus the time the swap that showed the pair returned (no vsync is assumed: Xvfb ignores it).
+
+:class:`SimulatedPresenter`: the same trials rendered offscreen (EGL) into a small viewport
+(``simulation.viewport_px`` per stimulus, 160x180 by default), the answer from a
+:class:`experiments.observers.SimulatedObserver` fed with the stimulus' achieved metadata.  Its
+camera has the lab screen's focal length in pixels, so the stimuli have the lab's frequencies; the
+CSF plane is built only a few lattice rings wide (``simulation.compact``: the displaced pair's
+contrast, frequency and displacement are those of the full plane, checked in the tests).  Measured
+on the project's 2-core llvmpipe machine, a CSF trial at 16 cpd costs 84 ms to build and 134 ms to
+render at 1920x1080 with the full 8-degree plane, against about 13 ms and 1.5 ms compact at 320x180
+(see ``benchmarks/bench_sessions.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from datetime import timedelta
+
+import numpy as np
+
+from jnd.errors import JndlabError
+from quest import Quest, QuestRangeWarning
+
+from .design import STREAM_OBSERVER, STREAM_ORDER, rng_for, trial_rng, yesno_schedule
+from .logs import YESNO_COLUMNS, LogError, TsvLog, columns_dict, iso_utc, read_rows, recover_truncated, utc_now, \
+    write_sidecar
+from .observers import HumanObserver, SimulatedObserver
+from .protocol import CsfProtocol, MaskingProtocol
+from .screens import fill, text_image
+
+#: Lattice rings kept around the displaced vertex by the compact CSF plane (the builder needs >= 3).
+COMPACT_RINGS = 4.0
+
+
+# --------------------------------------------------------------------------- conditions
+
+
+@dataclass(frozen=True)
+class ConditionPlan:
+    """A condition as the session runs it (the sidecar's ``conditions`` entries).
+
+    Attributes
+    ----------
+    id : str
+    dummy : bool
+    frequency_cpd : float, cycles per degree
+        Commanded frequency (masking: the stimulus frequency).
+    mask_contrast : float or None, Michelson
+        Commanded mask contrast (masking), None for csf.
+    mask_contrast_norm : float or None
+        ``mask_contrast / T_csf`` (masking).
+    t_guess : float, log10 contrast
+        QUEST's prior mean.
+    t_guess_norm : float or None
+        Masking: ``t_guess - log10(T_csf)``.
+    n_trials : int
+    """
+
+    id: str
+    dummy: bool
+    frequency_cpd: float
+    mask_contrast: float | None
+    mask_contrast_norm: float | None
+    t_guess: float
+    t_guess_norm: float | None
+    n_trials: int
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "dummy": self.dummy, "frequency_cpd": self.frequency_cpd,
+                "mask_contrast": self.mask_contrast, "mask_contrast_norm": self.mask_contrast_norm,
+                "t_guess": self.t_guess, "t_guess_norm": self.t_guess_norm, "n_trials": self.n_trials}
+
+    @classmethod
+    def from_dict(cls, data: dict, *, source: str) -> "ConditionPlan":
+        try:
+            return cls(id=str(data["id"]), dummy=bool(data["dummy"]), frequency_cpd=float(data["frequency_cpd"]),
+                       mask_contrast=None if data["mask_contrast"] is None else float(data["mask_contrast"]),
+                       mask_contrast_norm=None if data["mask_contrast_norm"] is None else float(data["mask_contrast_norm"]),
+                       t_guess=float(data["t_guess"]),
+                       t_guess_norm=None if data["t_guess_norm"] is None else float(data["t_guess_norm"]),
+                       n_trials=int(data["n_trials"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LogError(f"{source}: a 'conditions' entry is incomplete ({exc!r})") from None
+
+
+def plan_conditions(protocol, *, csf_threshold: dict | None = None) -> list[ConditionPlan]:
+    """The conditions of a session (module docstring); masking needs ``csf_threshold`` (``value`` in it)."""
+    ids = protocol.condition_ids
+    out = []
+    if isinstance(protocol, CsfProtocol):
+        for cid, c in zip(ids, protocol.conditions):
+            out.append(ConditionPlan(cid, c.dummy, c.frequency_cpd, None, None, c.t_guess, None,
+                                     protocol.n_trials_of(c)))
+        return out
+    t_csf = float(csf_threshold["value"])
+    for cid, c in zip(ids, protocol.conditions):
+        out.append(ConditionPlan(cid, c.dummy, protocol.stimulus.frequency_cpd, c.mask_contrast_norm * t_csf,
+                                 c.mask_contrast_norm, c.t_guess_norm + math.log10(t_csf), c.t_guess_norm,
+                                 protocol.n_trials_of(c)))
+    return out
+
+
+def compact_extent_deg(display, frequency_cpd: float, extent_deg: float) -> float:
+    """Visual angle of a CSF plane :data:`COMPACT_RINGS` lattice edges in half-width, at most ``extent_deg``.
+
+    The lattice edge is about ``cycle / sqrt(3)`` with ``cycle`` the on-screen length of one cycle
+    at the plane's distance (the viewing distance).
+    """
+    cycle_cm = float(display.cycle_px(frequency_cpd)) / display.pixels_per_cm
+    half = COMPACT_RINGS * cycle_cm / math.sqrt(3.0)
+    return min(float(extent_deg), math.degrees(2.0 * math.atan(half / display.viewing_distance_cm)))
+
+
+class StimulusCache:
+    """Built stimuli kept for reuse, least recently used first out (simulated sessions only).
+
+    A stimulus is a pure function of its builder's arguments, so a cached one is the one that
+    would be built again; keys hold every argument.  ``max_items`` bounds the memory (a masking
+    stimulus holds two 642-vertex meshes, about 100 kB).
+    """
+
+    def __init__(self, max_items: int = 1024) -> None:
+        if isinstance(max_items, bool) or int(max_items) != max_items or max_items < 1:
+            raise ValueError(f"max_items={max_items!r}: must be a whole number >= 1")
+        from collections import OrderedDict
+
+        self.max_items = int(max_items)
+        self._items = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key, build):
+        item = self._items.get(key)
+        if item is not None:
+            self._items.move_to_end(key)
+            self.hits += 1
+            return item
+        self.misses += 1
+        item = build()
+        self._items[key] = item
+        while len(self._items) > self.max_items:
+            self._items.popitem(last=False)
+        return item
+
+
+class StimulusFactory:
+    """Builds a condition's stimulus at a commanded contrast, for one viewport.
+
+    Parameters
+    ----------
+    protocol : CsfProtocol or MaskingProtocol
+    display : jnd.display.Display
+    viewport_px : (int, int)
+        Each of the two side-by-side viewports.
+    compact : bool
+        CSF only: the compact plane (:func:`compact_extent_deg`).
+    cache : StimulusCache, optional
+        Reuse stimuli built before with the same arguments.
+    """
+
+    def __init__(self, protocol, display, *, viewport_px: tuple[int, int], compact: bool,
+                 cache: StimulusCache | None = None) -> None:
+        self.protocol = protocol
+        self.display = display
+        self.viewport_px = tuple(viewport_px)
+        self.compact = bool(compact) and isinstance(protocol, CsfProtocol)
+        self.cache = cache
+
+    def build(self, plan: ConditionPlan, contrast: float):
+        if self.cache is None:
+            return self._build(plan, contrast)
+        p = self.protocol
+        key = (p.kind, repr(p.stimulus), repr(self.display), self.viewport_px, self.compact, plan.frequency_cpd,
+               plan.mask_contrast, float(contrast))
+        return self.cache.get(key, lambda: self._build(plan, contrast))
+
+    def _build(self, plan: ConditionPlan, contrast: float):
+        p = self.protocol
+        if isinstance(p, CsfProtocol):
+            from stimuli.csf import csf_stimulus
+
+            s = p.stimulus
+            extent = compact_extent_deg(self.display, plan.frequency_cpd, s.extent_deg) if self.compact else s.extent_deg
+            return csf_stimulus(plan.frequency_cpd, contrast, display=self.display, viewport_px=self.viewport_px,
+                                tilt_deg=s.tilt_deg, light_polar_deg=s.light_polar_deg, extent_deg=extent)
+        from stimuli.masking import masking_stimulus
+
+        return masking_stimulus(plan.mask_contrast, contrast, display=self.display, frequency_cpd=plan.frequency_cpd,
+                                viewport_px=self.viewport_px, subdivisions=p.stimulus.subdivisions)
+
+    @staticmethod
+    def achieved(stimulus) -> float:
+        """The contrast QUEST is updated with: the CSF pair's contrast, or the masking increment."""
+        return float(stimulus.delta_contrast if stimulus.kind == "masking" else stimulus.contrast)
+
+    def preflight(self, plans) -> None:
+        """Build every condition at ``quest.max_contrast``: a JndlabError naming the condition if it cannot be."""
+        p = self.protocol
+        top = p.quest.max_contrast
+        for plan in plans:
+            if plan.mask_contrast is not None and plan.mask_contrast + top >= 1.0:
+                raise JndlabError(f"{p.source}: condition {plan.id}: mask contrast {plan.mask_contrast:.4g} + "
+                                  f"quest.max_contrast={top:g} must be < 1 (lower quest.max_contrast)")
+            try:
+                self.build(plan, top)
+            except ValueError as exc:
+                raise JndlabError(f"{p.source}: condition {plan.id}: quest.max_contrast={top:g} cannot be shown "
+                                  f"({str(exc).splitlines()[0]}); lower quest.max_contrast") from None
+
+
+# --------------------------------------------------------------------------- answers and presenters
+
+
+@dataclass(frozen=True)
+class Answer:
+    """One answer: ``response`` 1 (yes) or 0, the key, the response time (s, None if simulated), times, model p."""
+
+    response: int
+    key: str
+    rt_s: float | None
+    onset_utc: str
+    response_utc: str
+    p_yes: float | None = None
+
+
+@dataclass(frozen=True)
+class TrialInfo:
+    trial: int
+    n_trials: int
+    condition: ConditionPlan
+
+
+def simulation_renderer(protocol):
+    """An offscreen renderer for the protocol's simulated sessions (two ``simulation.viewport_px`` side by side)."""
+    from stimuli.render import Renderer
+
+    from .session import transfer_of
+
+    vw, vh = protocol.simulation.viewport_px
+    transfer, _ = transfer_of(protocol)
+    return Renderer.offscreen((2 * vw, vh), transfer=transfer, dither=protocol.display.dither,
+                              background=protocol.display.background, output_bits=protocol.display.bits_per_channel)
+
+
+class SimulatedPresenter:
+    """Renders each trial offscreen and answers with a :class:`SimulatedObserver` (module docstring)."""
+
+    def __init__(self, protocol, observer: SimulatedObserver, *, key: str, seed: int, renderer=None,
+                 cache: StimulusCache | None = None) -> None:
+        self.protocol = protocol
+        self.observer = observer
+        self.key, self.seed = key, seed
+        vw, vh = protocol.simulation.viewport_px
+        self.viewport_px = (vw, vh)
+        self.compact = protocol.simulation.compact
+        self.snap_to_grid = protocol.simulation.snap_to_grid
+        self.cache = cache if cache is not None else (StimulusCache() if self.snap_to_grid else None)
+        self._own = renderer is None
+        self.renderer = simulation_renderer(protocol) if renderer is None else renderer
+        if tuple(self.renderer.size_px) != (2 * vw, vh):
+            raise ValueError(f"renderer.size_px={self.renderer.size_px!r}: must be {(2 * vw, vh)} for this protocol's "
+                             "simulation.viewport_px")
+
+    def rendering_info(self) -> dict:
+        return {"target": "offscreen", "frame_px": list(self.renderer.size_px), "viewport_px": list(self.viewport_px),
+                "compact_csf_plane": self.compact, "snap_to_grid": self.snap_to_grid,
+                "gl_renderer": self.renderer.ctx.info.get("GL_RENDERER")}
+
+    def begin(self, **_) -> bool:
+        return True
+
+    def trial(self, stimulus, info: TrialInfo) -> Answer:
+        onset = utc_now()
+        self.renderer.draw_stimulus(stimulus)
+        self.renderer.finish()
+        mask = stimulus.mask_contrast if stimulus.kind == "masking" else 0.0
+        dc = StimulusFactory.achieved(stimulus)
+        rng = trial_rng(self.key, self.seed, STREAM_OBSERVER, info.trial)
+        p = self.observer.p_yes(dc, mask_contrast=mask, frequency_cpd=stimulus.frequency_cpd)
+        yes = self.observer.respond(dc, mask_contrast=mask, frequency_cpd=stimulus.frequency_cpd, rng=rng)
+        return Answer(int(yes), "simulated", None, iso_utc(onset), iso_utc(utc_now()), p)
+
+    def end(self, state: str) -> None:
+        pass
+
+    def close(self) -> None:
+        if self._own:
+            self.renderer.release()
+
+
+class WindowPresenter:
+    """A person at a glfw window (module docstring).
+
+    Parameters
+    ----------
+    protocol : CsfProtocol or MaskingProtocol
+    transfer : GammaTransfer or Calibration
+    windowed : bool
+        A window of the protocol's resolution instead of full screen.
+    progress : callable(event, info)
+    hooks : object with ``pause()`` and ``resume()``
+        Called when the participant pauses and resumes (the engine rewrites the sidecar).
+    """
+
+    def __init__(self, protocol, transfer, *, windowed: bool, progress, hooks) -> None:
+        from stimuli.render import Renderer
+        from stimuli.window import Window
+
+        self.protocol = protocol
+        self.progress = progress
+        self.hooks = hooks
+        self.keys = protocol.keys
+        res = protocol.display.resolution_px
+        self.window = Window(size_px=res if windowed else None, fullscreen=not windowed,
+                             title=f"jndlab {protocol.task}", bits_per_channel=protocol.display.bits_per_channel)
+        try:
+            if self.window.framebuffer_size_px != res:
+                raise JndlabError(f"the window is {self.window.framebuffer_size_px[0]}x{self.window.framebuffer_size_px[1]}"
+                                  f" pixels but {protocol.source} has display.resolution_px = {list(res)}: the stimuli "
+                                  "would have the wrong size (set the screen's mode, or the protocol)")
+            self.renderer = Renderer(self.window, transfer=transfer, dither=protocol.display.dither,
+                                     background=protocol.display.background)
+        except BaseException:
+            self.window.close()
+            raise
+        self.viewport_px = (res[0] // 2, res[1])
+        self.compact = False
+        self.snap_to_grid = False
+        self.cache = None
+        self.names = self.keys.names()
+        self._blank_since = time.monotonic()
+
+    def rendering_info(self) -> dict:
+        w = self.window
+        return {"target": "window", "fullscreen": w.fullscreen, "frame_px": list(w.framebuffer_size_px),
+                "viewport_px": list(self.viewport_px), "bits_per_channel": w.bits_per_channel,
+                "refresh_rate_hz": w.refresh_rate_hz, "gl_renderer": w.ctx.info.get("GL_RENDERER")}
+
+    # ----------------------------------------------------------------- screens and keys
+
+    def _text(self, template: str) -> None:
+        ins = self.protocol.instructions
+        bg = self.protocol.display.background
+        img = text_image(fill(template, self.names), self.window.framebuffer_size_px, font_px=ins.font_px,
+                         luminance=ins.luminance, background=bg)
+        self.renderer.show_image(img, background=bg)
+        self.window.swap()
+
+    def _blank(self) -> None:
+        self.renderer.show_uniform(self.protocol.display.background)
+        self.window.swap()
+        self._blank_since = time.monotonic()
+
+    def _wait(self, keys) -> str | None:
+        """The next pressed key among ``keys``; None if the window was closed."""
+        while not self.window.should_close:
+            for e in self.window.wait_events(0.05):
+                if e.action == "press" and e.key in keys:
+                    return e.key
+        return None
+
+    def _pause(self) -> bool:
+        """The pause screen: True to resume, False to abort."""
+        self.hooks.pause()
+        self.progress("pause", {})
+        self._text(self.protocol.instructions.pause_text)
+        key = self._wait(set(self.keys.resume) | set(self.keys.abort))
+        if key is None or key in self.keys.abort:
+            return False
+        self.hooks.resume()
+        self.progress("resume", {})
+        return True
+
+    # ----------------------------------------------------------------- session
+
+    def begin(self, *, next_trial: int, n_trials: int) -> bool:
+        text = self.protocol.instructions.text
+        if next_trial > 1:
+            text += f"\n\n(Continuing the session: trial {next_trial} of {n_trials}.)"
+        while True:
+            self._text(text)
+            self.progress("instructions", {"next_trial": next_trial})
+            key = self._wait(set(self.keys.start) | set(self.keys.pause))
+            if key is None:
+                return False
+            if key in self.keys.start:
+                self._blank()
+                return True
+            if not self._pause():
+                return False
+
+    def trial(self, stimulus, info: TrialInfo) -> Answer | None:
+        s = self.protocol.session
+        answer_keys = set(self.keys.yes) | set(self.keys.no)
+        pause_keys = set(self.keys.pause)
+        while True:
+            # Blank inter-trial interval (counted from when the blank appeared).
+            paused = False
+            while True:
+                left = s.intertrial_s - (time.monotonic() - self._blank_since)
+                events = self.window.wait_events(max(0.0, min(left, 0.05)))
+                if any(e.action == "press" and e.key in pause_keys for e in events):
+                    paused = True
+                    break
+                if left <= 0 or self.window.should_close:
+                    break
+            if self.window.should_close:
+                return None
+            if paused:
+                if not self._pause():
+                    return None
+                self._blank()
+                continue
+            self.renderer.draw_stimulus(stimulus)
+            self.window.poll_events()  # discard keys pressed before the pair appears
+            onset_s = self.window.swap()
+            onset = utc_now()
+            self.progress("shown", {"trial": info.trial, "condition": info.condition.id})
+            blanked = False
+            while True:
+                events = self.window.wait_events(0.01)
+                if s.stimulus_duration_s > 0 and not blanked and self.window.time_s() - onset_s >= s.stimulus_duration_s:
+                    self._blank()
+                    blanked = True
+                for e in events:
+                    if e.action != "press" or e.time_s < onset_s:
+                        continue
+                    if e.key in answer_keys:
+                        rt = e.time_s - onset_s
+                        self._blank()
+                        return Answer(int(e.key in self.keys.yes), e.key, rt, iso_utc(onset),
+                                      iso_utc(onset + timedelta(seconds=rt)))
+                    if e.key in pause_keys:
+                        paused = True
+                        break
+                if paused or self.window.should_close:
+                    break
+            if self.window.should_close or not self._pause():
+                return None
+            self._blank()
+
+    def end(self, state: str) -> None:
+        if state == "completed":
+            self._text(self.protocol.instructions.end_text)
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and not self.window.should_close:
+                if any(e.action == "press" for e in self.window.wait_events(0.05)):
+                    break
+
+    def close(self) -> None:
+        try:
+            self.renderer.release()
+        finally:
+            self.window.close()
+
+
+# --------------------------------------------------------------------------- the engine
+
+
+class _Hooks:
+    def __init__(self, sidecar, path, n_logged) -> None:
+        self.sidecar, self.path, self.n_logged = sidecar, path, n_logged
+
+    def pause(self) -> None:
+        from .session import add_event
+
+        add_event(self.sidecar, "pause", trials_logged=self.n_logged())
+        write_sidecar(self.path, self.sidecar)
+
+    def resume(self) -> None:
+        from .session import add_event
+
+        add_event(self.sidecar, "continue", trials_logged=self.n_logged())
+        write_sidecar(self.path, self.sidecar)
+
+
+def _check_rows(rows, schedule, source) -> None:
+    if len(rows) > len(schedule):
+        raise LogError(f"{source}: {len(rows)} trials logged but the session has {len(schedule)}")
+    for k, row in enumerate(rows, start=1):
+        if row["trial"] != k:
+            raise LogError(f"{source}: line {k + 1}: trial {row['trial']!r} where {k} was expected "
+                           "(a trial is missing or repeated)")
+        if row["condition"] != schedule[k - 1]:
+            raise LogError(f"{source}: line {k + 1}: condition {row['condition']!r} where the session's schedule has "
+                           f"{schedule[k - 1]!r} (the log does not belong to this protocol, participant and seed)")
+        if row["response"] not in (0, 1) or row["intensity_used"] is None:
+            raise LogError(f"{source}: line {k + 1}: response and intensity_used are needed to replay QUEST")
+
+
+def replay_staircases(plans, quest_spec, rows, *, source: str, check: bool = True) -> dict[str, Quest]:
+    """Every condition's staircase rebuilt with :meth:`quest.Quest.replay` semantics from the logged trials.
+
+    ``check`` compares the logged ``quest_mean``/``quest_sd`` with the replay's (a LogError if they
+    differ by more than 1e-9: the log was edited, or written by another QUEST).
+    """
+    quests = {p.id: Quest.from_params(quest_spec.quest_params(p.t_guess)) for p in plans}
+    for k, row in enumerate(rows, start=1):
+        q = quests[row["condition"]]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QuestRangeWarning)
+            q.update(row["intensity_used"], row["response"])
+        if check:
+            for name, value in (("quest_mean", q.mean()), ("quest_sd", q.sd())):
+                logged = row[name]
+                if logged is None or not abs(logged - value) <= 1e-9 * max(1.0, abs(value)):
+                    raise LogError(f"{source}: line {k + 1}: {name}={logged!r} in the log but replaying the trials "
+                                   f"gives {value!r} (was the log edited?)")
+    return quests
+
+
+def snap_to_grid(x: float, quest: Quest) -> float:
+    """The point of QUEST's grid nearest ``x`` (log10), kept within the hardware bounds.
+
+    QUEST's likelihood rounds a tested intensity to its grid anyway (``quest.grid.grid_step``), so
+    a stimulus built at the grid point is one QUEST accounts for exactly, and one that repeats
+    (:class:`StimulusCache`).  Used by simulated sessions with ``simulation.snap_to_grid``.
+    """
+    from quest.grid import matlab_round
+
+    p = quest.params
+    k = matlab_round((x - p.t_guess) / p.grain)
+    half = p.dim // 2
+    k = max(-half, min(half, k))
+    value = p.t_guess + k * p.grain
+    if p.max_intensity is not None and value > p.max_intensity:
+        value = p.t_guess + math.floor((p.max_intensity - p.t_guess) / p.grain) * p.grain
+    if p.min_intensity is not None and value < p.min_intensity:
+        value = p.t_guess + math.ceil((p.min_intensity - p.t_guess) / p.grain) * p.grain
+    return float(value)
+
+
+def _row(k, plan, x_cmd, c_cmd, dc, used, clamped, q, stim, answer) -> dict:
+    masking = stim.kind == "masking"
+    return {
+        "trial": k, "condition": plan.id, "dummy": int(plan.dummy), "frequency_cpd": plan.frequency_cpd,
+        "mask_contrast": plan.mask_contrast, "intensity_commanded": x_cmd, "contrast_commanded": c_cmd,
+        "contrast_achieved": dc, "intensity_used": used, "response": answer.response,
+        "response_key": answer.key, "rt_s": answer.rt_s, "onset_utc": answer.onset_utc,
+        "response_utc": answer.response_utc, "quest_mean": q.mean(), "quest_sd": q.sd(),
+        "frequency_achieved_cpd": stim.frequency_cpd,
+        "mask_contrast_achieved": stim.mask_contrast if masking else None,
+        "displacement": stim.displacement, "light_x": float(stim.light[0]), "light_y": float(stim.light[1]),
+        "light_z": float(stim.light[2]), "stimulus_contrast": stim.contrast,
+        "max_delta_contrast": stim.max_delta_contrast if masking else None,
+        "quest_clamped": int(clamped), "p_yes_model": answer.p_yes,
+    }
+
+
+def run_yesno(ctx) -> tuple[str, int, int, int]:
+    """Run or resume a Yes/No session (see :mod:`experiments.session`); returns ``(state, n_logged, n_planned, n_run)``."""
+    from .csf_threshold import model_csf_threshold, participant_csf_threshold
+    from .session import add_event, base_sidecar, transfer_of
+
+    p = ctx.protocol
+    files = ctx.files
+    display = p.display.display()
+    transfer, transfer_dict = transfer_of(p)
+    existing = ctx.existing
+    if existing is not None:
+        plans = [ConditionPlan.from_dict(d, source=str(files.json)) for d in existing.get("conditions", [])]
+        if [c.id for c in plans] != list(p.condition_ids):
+            raise LogError(f"{files.json}: its conditions {[c.id for c in plans]} are not the protocol's "
+                           f"{list(p.condition_ids)}")
+        csf_thr = existing.get("csf_threshold_at_stimulus")
+    else:
+        csf_thr = None
+        if isinstance(p, MaskingProtocol):
+            s = p.stimulus
+            if s.csf_threshold_source == "participant":
+                csf_thr = participant_csf_threshold(files.folder.parents[1], ctx.participant, s.frequency_cpd,
+                                                    csf_task=s.csf_task)
+            else:
+                csf_thr = model_csf_threshold(ctx.model, s.frequency_cpd, params_file=ctx.params_file)
+        plans = plan_conditions(p, csf_threshold=csf_thr)
+    by_id = {c.id: c for c in plans}
+    schedule = yesno_schedule([c.id for c in plans], [c.dummy for c in plans], [c.n_trials for c in plans],
+                              order=p.session.order, rng=rng_for(ctx.key, ctx.seed, STREAM_ORDER))
+    if existing is not None and existing.get("condition_order") != schedule:
+        raise LogError(f"{files.json}: its condition_order is not the one this protocol, participant, session and "
+                       "seed give (the sidecar was edited, or written by another jndlab)")
+
+    # The log so far.
+    rows, recovered = [], None
+    if files.tsv.exists():
+        contents = read_rows(files.tsv, YESNO_COLUMNS)
+        if contents.truncated:
+            recovered = recover_truncated(files.tsv, contents)
+        if files.tsv.stat().st_size == 0:
+            files.tsv.unlink()  # created but its header never written: nothing to keep
+        rows = contents.rows
+    _check_rows(rows, schedule, str(files.tsv))
+    quests = replay_staircases(plans, p.quest, rows, source=str(files.tsv))
+
+    if isinstance(ctx.observer, HumanObserver):
+        presenter_factory = None
+    else:
+        presenter_factory = lambda: SimulatedPresenter(p, ctx.observer, key=ctx.key, seed=ctx.seed,  # noqa: E731
+                                                       renderer=ctx.renderer, cache=ctx.stimulus_cache)
+    sidecar = existing
+    if sidecar is None:
+        sidecar = base_sidecar(ctx, columns=columns_dict(YESNO_COLUMNS), transfer_dict=transfer_dict)
+        sidecar.update({
+            "quest": p.quest.to_dict(),
+            "conditions": [c.to_dict() for c in plans],
+            "condition_order": schedule,
+            "n_trials_planned": len(schedule),
+            "n_trials_logged": 0,
+            "stimulus": {"kind": p.kind, **_stimulus_dict(p)},
+            "session_design": {"order": p.session.order, "intertrial_s": p.session.intertrial_s,
+                               "stimulus_duration_s": p.session.stimulus_duration_s,
+                               "sessions_per_participant": p.session.sessions_per_participant},
+            "keys": {k: list(getattr(p.keys, k)) for k in ("yes", "no", "start", "pause", "resume", "abort")},
+        })
+        if csf_thr is not None:
+            sidecar["csf_threshold_at_stimulus"] = csf_thr
+        sidecar["history"] = []
+
+    hooks = _Hooks(sidecar, files.json, lambda: n_logged)
+    n_logged = len(rows)
+    n_run = 0
+    presenter = None
+    state = "running"
+    try:
+        if presenter_factory is None:
+            presenter = WindowPresenter(p, transfer, windowed=ctx.windowed, progress=ctx.progress, hooks=hooks)
+        else:
+            presenter = presenter_factory()
+        factory = StimulusFactory(p, display, viewport_px=presenter.viewport_px, compact=presenter.compact,
+                                  cache=presenter.cache)
+        factory.preflight(plans)
+        event = "resume" if existing is not None else "start"
+        info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
+        if recovered is not None:
+            info["truncated_line_saved_to"] = str(recovered)
+        add_event(sidecar, event, **info)
+        sidecar["state"] = "running"
+        sidecar["n_trials_logged"] = n_logged
+        write_sidecar(files.json, sidecar)
+        ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": len(schedule), "tsv": str(files.tsv)})
+        with TsvLog(files.tsv, YESNO_COLUMNS) as log:
+            if n_logged < len(schedule) and not presenter.begin(next_trial=n_logged + 1, n_trials=len(schedule)):
+                state = "aborted"
+            for k in range(n_logged + 1, len(schedule) + 1):
+                if state == "aborted":
+                    break
+                plan = by_id[schedule[k - 1]]
+                q = quests[plan.id]
+                x_cmd = q.next_intensity(p.quest.method)
+                c_cmd = 10.0 ** (snap_to_grid(x_cmd, q) if presenter.snap_to_grid else x_cmd)
+                stim = factory.build(plan, c_cmd)
+                dc = factory.achieved(stim)
+                if not dc > 0:
+                    raise JndlabError(f"trial {k}: the stimulus achieved contrast {dc!r} for a commanded {c_cmd!r}")
+                answer = presenter.trial(stim, TrialInfo(k, len(schedule), plan))
+                if answer is None:
+                    state = "aborted"
+                    break
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always", QuestRangeWarning)
+                    used = q.update(math.log10(dc), answer.response)
+                clamped = any(issubclass(w.category, QuestRangeWarning) for w in caught)
+                log.append(_row(k, plan, x_cmd, c_cmd, dc, used, clamped, q, stim, answer))
+                n_logged, n_run = k, n_run + 1
+                ctx.progress("logged", {"trial": k, "n_trials": len(schedule), "condition": plan.id,
+                                        "response": answer.response, "key": answer.key, "rt_s": answer.rt_s})
+        if state != "aborted":
+            state = "completed"
+    except KeyboardInterrupt:
+        state = "aborted"
+        _finish(sidecar, files.json, state, n_logged, interrupted=True)
+        raise
+    except BaseException as exc:
+        add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
+                  trials_logged=n_logged)
+        sidecar["n_trials_logged"] = n_logged
+        write_sidecar(files.json, sidecar)
+        if presenter is not None:
+            presenter.close()
+            presenter = None
+        raise
+    try:
+        _finish(sidecar, files.json, state, n_logged)
+        ctx.progress("abort" if state == "aborted" else "end", {"trials_logged": n_logged, "n_trials": len(schedule)})
+        if presenter is not None:
+            presenter.end(state)
+    finally:
+        if presenter is not None:
+            presenter.close()
+    return state, n_logged, len(schedule), n_run
+
+
+def _finish(sidecar: dict, path, state: str, n_logged: int, *, interrupted: bool = False) -> None:
+    from .session import add_event
+
+    sidecar["state"] = state
+    sidecar["completed"] = state == "completed"
+    sidecar["n_trials_logged"] = n_logged
+    if state == "completed":
+        sidecar["end_utc"] = iso_utc(utc_now())
+    add_event(sidecar, "end" if state == "completed" else ("interrupted" if interrupted else "abort"),
+              trials_logged=n_logged)
+    write_sidecar(path, sidecar)
+
+
+def _stimulus_dict(p) -> dict:
+    if isinstance(p, CsfProtocol):
+        s = p.stimulus
+        return {"builder": "stimuli.csf.csf_stimulus", "tilt_deg": s.tilt_deg, "light_polar_deg": s.light_polar_deg,
+                "extent_deg": s.extent_deg,
+                "contrast": "largest Eq. 2 contrast over the pairs the displaced vertex changes (stimuli.csf)"}
+    s = p.stimulus
+    return {"builder": "stimuli.masking.masking_stimulus", "frequency_cpd": s.frequency_cpd,
+            "subdivisions": s.subdivisions, "csf_threshold_source": s.csf_threshold_source, "csf_task": s.csf_task,
+            "contrast": "delta_c: rise of the target pair's Eq. 2 contrast over the mask (stimuli.masking)"}
