@@ -166,27 +166,27 @@ def rating_schedule(entries, lights, n_dummy: int, *, rng: np.random.Generator) 
     """The trials of a rating session: ``(entry index, light, dummy)`` in order.
 
     ``n_dummy`` dummy trials first (drawn from the ``len(entries) * len(lights)`` measured trials
-    without replacement, also constrained), then every entry under every light.  No two
-    consecutive trials share a reference mesh, across the dummy/measured boundary too.
+    without replacement), then every entry under every light (:func:`order_without_neighbours`).
+    No two consecutive trials share a reference mesh, across the dummy/measured boundary too.
     """
     trials = [(i, light) for i in range(len(entries)) for light in lights]
     groups = [str(entries[i].reference_path) for i, _ in trials]
-    main_counts = Counter(groups)
     if n_dummy > len(trials):
         raise ValueError(f"n_dummy_trials={n_dummy}: the session has only {len(trials)} stimuli to draw dummies from")
+    main = order_without_neighbours(groups, rng=rng)
+    # The dummies are drawn backwards from the first measured trial: each differs in reference from
+    # the one after it, so no look-ahead is needed.
     dummies: list[int] = []
-    last = None
+    following = groups[main[0]] if main else None
     pool = list(range(len(trials)))
-    for k in range(n_dummy):
-        is_last = k == n_dummy - 1
-        candidates = [j for j in pool if groups[j] != last and (not is_last or _feasible(main_counts, groups[j]))]
+    for _ in range(n_dummy):
+        candidates = [j for j in pool if groups[j] != following]
         if not candidates:
             raise ValueError("no dummy trials can be drawn without two consecutive stimuli of the same reference")
         j = candidates[int(rng.integers(len(candidates)))]
-        dummies.append(j)
+        dummies.insert(0, j)
         pool.remove(j)
-        last = groups[j]
-    main = order_without_neighbours(groups, rng=rng, prev=last)
+        following = groups[j]
     out = [(trials[j][0], trials[j][1], True) for j in dummies]
     out += [(trials[j][0], trials[j][1], False) for j in main]
     return out

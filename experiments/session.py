@@ -491,10 +491,12 @@ def simulate_panel(
     if n == 1:
         return _panel_worker(jobs[0])
     import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     # "spawn": a forked child would inherit the parent's EGL/GL state, which Mesa does not support.
-    with multiprocessing.get_context("spawn").Pool(n) as pool:
-        parts = pool.map(_panel_worker, jobs)
+    # (A spawned worker imports the parent's __main__ module: run from a script or module, not stdin.)
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        parts = list(pool.map(_panel_worker, jobs))
     # Back to participant order (chunk k holds participants k, k + n, ...).
     by_participant = {}
     for part in parts:

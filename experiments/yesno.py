@@ -83,6 +83,10 @@ class ConditionPlan:
     t_guess_norm : float or None
         Masking: ``t_guess - log10(T_csf)``.
     n_trials : int
+    max_contrast : float, Michelson
+        Upper bound of the commanded contrast (QUEST's ``max_intensity`` is its log10):
+        ``quest.max_contrast``, lowered for a masking condition whose stimulus cannot reach it
+        (:meth:`StimulusFactory.preflight`).
     """
 
     id: str
@@ -93,11 +97,19 @@ class ConditionPlan:
     t_guess: float
     t_guess_norm: float | None
     n_trials: int
+    max_contrast: float
 
     def to_dict(self) -> dict:
         return {"id": self.id, "dummy": self.dummy, "frequency_cpd": self.frequency_cpd,
                 "mask_contrast": self.mask_contrast, "mask_contrast_norm": self.mask_contrast_norm,
-                "t_guess": self.t_guess, "t_guess_norm": self.t_guess_norm, "n_trials": self.n_trials}
+                "t_guess": self.t_guess, "t_guess_norm": self.t_guess_norm, "n_trials": self.n_trials,
+                "max_contrast": self.max_contrast}
+
+    def quest_params(self, quest_spec):
+        """This condition's :class:`quest.QuestParams`: the protocol's, its ``t_guess`` and ``max_contrast``."""
+        from dataclasses import replace
+
+        return replace(quest_spec.quest_params(self.t_guess), max_intensity=math.log10(self.max_contrast))
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str) -> "ConditionPlan":
@@ -107,7 +119,7 @@ class ConditionPlan:
                        mask_contrast_norm=None if data["mask_contrast_norm"] is None else float(data["mask_contrast_norm"]),
                        t_guess=float(data["t_guess"]),
                        t_guess_norm=None if data["t_guess_norm"] is None else float(data["t_guess_norm"]),
-                       n_trials=int(data["n_trials"]))
+                       n_trials=int(data["n_trials"]), max_contrast=float(data["max_contrast"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise LogError(f"{source}: a 'conditions' entry is incomplete ({exc!r})") from None
 
@@ -119,13 +131,13 @@ def plan_conditions(protocol, *, csf_threshold: dict | None = None) -> list[Cond
     if isinstance(protocol, CsfProtocol):
         for cid, c in zip(ids, protocol.conditions):
             out.append(ConditionPlan(cid, c.dummy, c.frequency_cpd, None, None, c.t_guess, None,
-                                     protocol.n_trials_of(c)))
+                                     protocol.n_trials_of(c), protocol.quest.max_contrast))
         return out
     t_csf = float(csf_threshold["value"])
     for cid, c in zip(ids, protocol.conditions):
         out.append(ConditionPlan(cid, c.dummy, protocol.stimulus.frequency_cpd, c.mask_contrast_norm * t_csf,
                                  c.mask_contrast_norm, c.t_guess_norm + math.log10(t_csf), c.t_guess_norm,
-                                 protocol.n_trials_of(c)))
+                                 protocol.n_trials_of(c), protocol.quest.max_contrast))
     return out
 
 
@@ -222,19 +234,44 @@ class StimulusFactory:
         """The contrast QUEST is updated with: the CSF pair's contrast, or the masking increment."""
         return float(stimulus.delta_contrast if stimulus.kind == "masking" else stimulus.contrast)
 
-    def preflight(self, plans) -> None:
-        """Build every condition at ``quest.max_contrast``: a JndlabError naming the condition if it cannot be."""
+    def preflight(self, plans, *, adjust: bool = False) -> list[ConditionPlan]:
+        """Build every condition at its ``max_contrast`` before the first trial.
+
+        With ``adjust`` (a new session), a masking condition whose stimulus cannot reach
+        ``quest.max_contrast`` gets a lower bound instead: ``0.99 - mask_contrast`` if that is lower,
+        then halved until the stimulus builds (the largest increment a vertex of the target pair can
+        give shrinks with the mask contrast, about 40 times it: see ``stimuli.masking``).  Without
+        ``adjust`` (a resumed session, whose bounds the sidecar holds) a bound that cannot be
+        built is a JndlabError naming the condition.
+
+        Returns
+        -------
+        list of ConditionPlan
+            ``plans`` with their (possibly lowered) ``max_contrast``.
+        """
+        from dataclasses import replace
+
         p = self.protocol
-        top = p.quest.max_contrast
+        out = []
         for plan in plans:
-            if plan.mask_contrast is not None and plan.mask_contrast + top >= 1.0:
-                raise JndlabError(f"{p.source}: condition {plan.id}: mask contrast {plan.mask_contrast:.4g} + "
-                                  f"quest.max_contrast={top:g} must be < 1 (lower quest.max_contrast)")
-            try:
-                self.build(plan, top)
-            except ValueError as exc:
-                raise JndlabError(f"{p.source}: condition {plan.id}: quest.max_contrast={top:g} cannot be shown "
-                                  f"({str(exc).splitlines()[0]}); lower quest.max_contrast") from None
+            top = plan.max_contrast
+            if plan.mask_contrast is not None:
+                if not plan.mask_contrast < 0.99:
+                    raise JndlabError(f"{p.source}: condition {plan.id}: mask contrast {plan.mask_contrast:.4g} must be "
+                                      "below 0.99 (a lower mask_contrast_norm, or a lower CSF threshold)")
+                if adjust:
+                    top = min(top, 0.99 - plan.mask_contrast)
+            while True:
+                try:
+                    self.build(plan, top)
+                    break
+                except ValueError as exc:
+                    if not adjust or plan.mask_contrast is None or top / 2 < 10 * p.quest.min_contrast:
+                        raise JndlabError(f"{p.source}: condition {plan.id}: a contrast of {top:.4g} cannot be shown "
+                                          f"({str(exc).splitlines()[0]}); lower quest.max_contrast") from None
+                    top /= 2
+            out.append(replace(plan, max_contrast=float(top)))
+        return out
 
 
 # --------------------------------------------------------------------------- answers and presenters
@@ -274,8 +311,7 @@ def simulation_renderer(protocol):
 class SimulatedPresenter:
     """Renders each trial offscreen and answers with a :class:`SimulatedObserver` (module docstring)."""
 
-    def __init__(self, protocol, observer: SimulatedObserver, *, key: str, seed: int, renderer=None,
-                 cache: StimulusCache | None = None) -> None:
+    def __init__(self, protocol, observer: SimulatedObserver, *, key: str, seed: int, renderer=None) -> None:
         self.protocol = protocol
         self.observer = observer
         self.key, self.seed = key, seed
@@ -283,7 +319,6 @@ class SimulatedPresenter:
         self.viewport_px = (vw, vh)
         self.compact = protocol.simulation.compact
         self.snap_to_grid = protocol.simulation.snap_to_grid
-        self.cache = cache if cache is not None else (StimulusCache() if self.snap_to_grid else None)
         self._own = renderer is None
         self.renderer = simulation_renderer(protocol) if renderer is None else renderer
         if tuple(self.renderer.size_px) != (2 * vw, vh):
@@ -355,7 +390,6 @@ class WindowPresenter:
         self.viewport_px = (res[0] // 2, res[1])
         self.compact = False
         self.snap_to_grid = False
-        self.cache = None
         self.names = self.keys.names()
         self._blank_since = time.monotonic()
 
@@ -523,7 +557,7 @@ def replay_staircases(plans, quest_spec, rows, *, source: str, check: bool = Tru
     ``check`` compares the logged ``quest_mean``/``quest_sd`` with the replay's (a LogError if they
     differ by more than 1e-9: the log was edited, or written by another QUEST).
     """
-    quests = {p.id: Quest.from_params(quest_spec.quest_params(p.t_guess)) for p in plans}
+    quests = {p.id: Quest.from_params(p.quest_params(quest_spec)) for p in plans}
     for k, row in enumerate(rows, start=1):
         q = quests[row["condition"]]
         with warnings.catch_warnings():
@@ -602,7 +636,6 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
             else:
                 csf_thr = model_csf_threshold(ctx.model, s.frequency_cpd, params_file=ctx.params_file)
         plans = plan_conditions(p, csf_threshold=csf_thr)
-    by_id = {c.id: c for c in plans}
     schedule = yesno_schedule([c.id for c in plans], [c.dummy for c in plans], [c.n_trials for c in plans],
                               order=p.session.order, rng=rng_for(ctx.key, ctx.seed, STREAM_ORDER))
     if existing is not None and existing.get("condition_order") != schedule:
@@ -619,13 +652,22 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
             files.tsv.unlink()  # created but its header never written: nothing to keep
         rows = contents.rows
     _check_rows(rows, schedule, str(files.tsv))
+
+    # Every condition built once at its largest contrast, before a window opens (for the viewport the
+    # presenter will use); a new session lowers an unreachable masking bound (StimulusFactory.preflight).
+    human = isinstance(ctx.observer, HumanObserver)
+    if human:
+        res = p.display.resolution_px
+        viewport, compact, cache = (res[0] // 2, res[1]), False, None
+    else:
+        viewport, compact = p.simulation.viewport_px, p.simulation.compact
+        cache = ctx.stimulus_cache if ctx.stimulus_cache is not None else (
+            StimulusCache() if p.simulation.snap_to_grid else None)
+    factory = StimulusFactory(p, display, viewport_px=viewport, compact=compact, cache=cache)
+    plans = factory.preflight(plans, adjust=existing is None)
+    by_id = {c.id: c for c in plans}
     quests = replay_staircases(plans, p.quest, rows, source=str(files.tsv))
 
-    if isinstance(ctx.observer, HumanObserver):
-        presenter_factory = None
-    else:
-        presenter_factory = lambda: SimulatedPresenter(p, ctx.observer, key=ctx.key, seed=ctx.seed,  # noqa: E731
-                                                       renderer=ctx.renderer, cache=ctx.stimulus_cache)
     sidecar = existing
     if sidecar is None:
         sidecar = base_sidecar(ctx, columns=columns_dict(YESNO_COLUMNS), transfer_dict=transfer_dict)
@@ -651,13 +693,11 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
     presenter = None
     state = "running"
     try:
-        if presenter_factory is None:
+        if human:
             presenter = WindowPresenter(p, transfer, windowed=ctx.windowed, progress=ctx.progress, hooks=hooks)
         else:
-            presenter = presenter_factory()
-        factory = StimulusFactory(p, display, viewport_px=presenter.viewport_px, compact=presenter.compact,
-                                  cache=presenter.cache)
-        factory.preflight(plans)
+            presenter = SimulatedPresenter(p, ctx.observer, key=ctx.key, seed=ctx.seed, renderer=ctx.renderer)
+        assert tuple(presenter.viewport_px) == tuple(viewport)
         event = "resume" if existing is not None else "start"
         info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
         if recovered is not None:
