@@ -308,7 +308,7 @@ class WindowRatingPresenter:
         if key is None or key in self.keys.abort:
             return False
         self.hooks.resume()
-        self.progress("resume", {})
+        self.progress("continue", {})
         return True
 
     def begin(self, *, next_trial: int, n_trials: int) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -34,7 +35,7 @@ def text_image(text: str, frame_px: tuple[int, int], *, font_px: int = 36, lumin
     font = _font(int(font_px))
     probe = ImageDraw.Draw(Image.new("L", (1, 1)))
     box = probe.multiline_textbbox((0, 0), text, font=font, spacing=font_px // 2, align="center")
-    tw, th = box[2] - box[0], box[3] - box[1]
+    tw, th = math.ceil(box[2] - box[0]), math.ceil(box[3] - box[1])
     iw, ih = min(w, tw + 2 * margin_px), min(h, th + 2 * margin_px)
     img = Image.new("L", (max(iw, 1), max(ih, 1)), 0)
     ImageDraw.Draw(img).multiline_text(((iw - tw) / 2 - box[0], (ih - th) / 2 - box[1]), text, fill=255, font=font,

@@ -333,7 +333,8 @@ def run_session(
         Simulated sessions with ``simulation.snap_to_grid``: stimuli to reuse across sessions
         (default: a cache for this session only).
     progress : callable(event, info), optional
-        Called at ``start``, ``instructions``, ``shown``, ``logged``, ``pause``, ``resume``, ``abort``, ``end``.
+        Called with ``start`` or ``resume`` (the session), ``instructions``, ``shown`` (a stimulus is on
+        screen), ``logged`` (a row was written), ``pause``, ``continue`` (after a pause), ``abort``, ``end``.
     clock : callable() -> seconds, optional
         Rating sessions: the clock of the 10-second rule (default: the window's; a simulated rater
         uses a virtual clock).

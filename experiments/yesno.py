@@ -431,7 +431,7 @@ class WindowPresenter:
         if key is None or key in self.keys.abort:
             return False
         self.hooks.resume()
-        self.progress("resume", {})
+        self.progress("continue", {})
         return True
 
     # ----------------------------------------------------------------- session

@@ -67,7 +67,7 @@ def _printer(quiet: bool, observer: str):
             rt = info.get("rt_s", info.get("interaction_s"))
             print(f"logged: trial {info['trial']}/{info['n_trials']} {answer} key={info['key']} "
                   f"t={rt:.3f} s", flush=True)
-        elif event in ("pause", "resume"):
+        elif event in ("pause", "continue"):
             print(event, flush=True)
         elif event == "abort":
             print(f"aborted after {info['trials_logged']}/{info['n_trials']} trials: rerun the same command to resume",
