@@ -42,7 +42,7 @@ print(json.dumps({
     "compile_s": compile_s, "setup_s": t2 - t1, "search_s": t3 - t2, "total_s": t3 - t1,
     "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "vertices": int(res.jnd.size), "median": float(np.nanmedian(res.jnd)),
-    "at_bound": res.n_at_bound, "jumps": res.n_not_converged,
+    "at_bound": res.n_at_bound, "jumps": res.n_jumps,
     "evals": float(res.evaluations.mean()), "threads": __import__("numba").get_num_threads(),
 }))
 """

@@ -42,9 +42,11 @@ both sides falls back to a (geometric) midpoint, so it can never be slower than 
 than one step in two.  It needs about 4 evaluations per vertex instead of about 15.
 
 Flags (bit field): ``FLAG_AT_BOUND`` the displacement is invisible even at ``upper`` (the bound is
-returned); ``FLAG_NOT_CONVERGED`` the visibility jumps across the band ``th +- precision`` (the
-bracket shrank below ``1e-10`` of its upper end without landing in it; the visible end is returned);
-``FLAG_NO_PAIRS`` the vertex affects no face pair (the bound is returned).
+returned); ``FLAG_JUMP`` the visibility jumps across the whole band ``th +- precision`` (it is not
+continuous there: both faces of a pair going dark at once; the bracket shrank below ``1e-10`` of its
+upper end without landing in the band) -- the *invisible* end of the bracket is returned, the
+largest displacement found still below the band, so that a JND is always a displacement that stays
+invisible; ``FLAG_NO_PAIRS`` the vertex affects no face pair (the bound is returned).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ import numpy as np
 from . import perception
 
 FLAG_AT_BOUND = 1
-FLAG_NOT_CONVERGED = 2
+FLAG_JUMP = 2
 FLAG_NO_PAIRS = 4
 
 METHOD_BISECTION = 0
@@ -308,7 +310,7 @@ def _search_one(v, dirs, lights, quad, role, sign0, sens0, c0, floor0, t0, view,
             return upper, p_hi, FLAG_AT_BOUND, n_evals
         if abs(p_hi - th) <= precision:
             return upper, p_hi, 0, n_evals
-    return hi, _probability(x_hi, beta), FLAG_NOT_CONVERGED, n_evals
+    return lo, _probability(x_lo, beta), FLAG_JUMP, n_evals
 
 
 @numba.njit(parallel=True, cache=True)

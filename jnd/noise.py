@@ -19,10 +19,9 @@ Choices the paper leaves open, made here:
   position (merged by :mod:`jnd.topology`) move together, so the mesh does not tear; unreferenced
   vertices do not move.
 - ``normal`` is the area-weighted vertex normal of :mod:`jnd.topology`.
-- A vertex where the JND search reports that the visibility jumps across the threshold band
-  (``FLAG_NOT_CONVERGED``) gets the largest displacement found *below* the jump, not the visible
-  end the profile returns (at level 1 the noise must stay within the threshold band); a vertex
-  invisible up to the search's upper bound gets the bound.
+- The JND is the profile's, which is always an invisible displacement: where the visibility jumps
+  across the threshold band (``FLAG_JUMP``) the search returns the largest displacement found below
+  the jump (:mod:`jnd.kernel`); a vertex invisible up to the search's upper bound gets the bound.
 - MRMS matching (``match_mrms``): §5.1 fixes ``beta_unif`` and ``beta_rough`` "such that for the
   meshes altered using our JND model, the MRMS is the biggest for each noise level".  We fit each
   ``beta`` so that its mesh's MRMS is ``ratio`` (default 0.95) times the JND mesh's MRMS, same seed,
@@ -38,7 +37,6 @@ from typing import Literal
 
 import numpy as np
 
-from . import kernel
 from .directions import random_directions, vertex_frames
 from .display import Camera, Display
 from .lighting import DEFAULT_N_LIGHTS
@@ -121,7 +119,7 @@ class NoiseResult:
         ``M / beta``: 1 (uniform), ``lr`` (roughness) or ``jnd`` (jnd); NaN for unreferenced vertices.
     options : NoiseOptions
     counts : dict
-        ``at_bound`` and ``not_converged`` vertices of the JND search (jnd method).
+        ``at_bound`` and ``jumps`` vertices of the JND search (jnd method).
     seconds : float
     """
 
@@ -148,36 +146,6 @@ def noise_signs_and_directions(topology, *, direction: Direction, seed: int) -> 
     else:
         dirs = random_directions(nu, rng)
     return signs, dirs
-
-
-def safe_jnd(profiler: Profiler, directions_file: np.ndarray, *, light, n_lights: int, upper_bound: float | None,
-             precision: float = 0.005, visibility_threshold: float = 0.95) -> tuple[np.ndarray, dict]:
-    """Per-file-vertex JND along a direction field, below the threshold band where the visibility jumps.
-
-    Returns ``(jnd (n,), counts)``; for ``FLAG_NOT_CONVERGED`` vertices the value is moved down to the
-    lower end of the jump (see the module docstring), checked with :meth:`Profiler.visibility`.
-    """
-    res = profiler.thresholds(direction=directions_file, light=light, n_lights=n_lights, upper_bound=upper_bound,
-                              precision=precision, visibility_threshold=visibility_threshold)
-    jnd = res.jnd.copy()
-    flags = res.flags
-    jumped = (flags > 0) & ((flags & kernel.FLAG_NOT_CONVERGED) != 0)
-    if np.any(jumped):
-        # The search stopped with the jump inside [hi * (1 - 1e-10), hi]; step below it and check.
-        ids = np.flatnonzero(jumped)
-        unit = directions_file / np.maximum(np.linalg.norm(directions_file, axis=1, keepdims=True), 1e-300)
-        scale = np.full(ids.size, 1.0 - 1e-9)
-        for _ in range(60):
-            trial = np.zeros_like(unit)
-            trial[ids] = unit[ids] * (jnd[ids] * scale)[:, None]
-            vis = profiler.visibility(trial, light=light, n_lights=n_lights)[ids]
-            bad = vis > visibility_threshold + precision
-            if not np.any(bad):
-                break
-            scale[bad] *= 0.5
-        jnd[ids] = jnd[ids] * scale
-    counts = {"at_bound": res.n_at_bound, "not_converged": int(jumped.sum())}
-    return jnd, counts
 
 
 def add_noise(
@@ -217,9 +185,10 @@ def add_noise(
     else:
         field_file = topo.to_file_order(signs_m[:, None] * dirs_m, fill=0.0)
         field_file[topo.file_to_merged < 0] = (0.0, 0.0, 1.0)
-        jnd_file, counts = safe_jnd(profiler, field_file, light=options.light, n_lights=options.n_lights,
-                                    upper_bound=options.upper_bound)
-        mod_m = jnd_file[first_copies(profiler)]
+        res = profiler.thresholds(direction=field_file, light=options.light, n_lights=options.n_lights,
+                                  upper_bound=options.upper_bound)
+        counts = {"at_bound": res.n_at_bound, "jumps": res.n_jumps}
+        mod_m = res.jnd[first_copies(profiler)]
     mag_m = options.level * mod_m
     disp_m = (signs_m * mag_m)[:, None] * dirs_m
     ref = topo.file_to_merged >= 0

@@ -52,7 +52,7 @@ class ProfileResult:
     jnd : (n,) float64, model units
         Per input-file vertex; NaN for vertices no face references.
     flags : (n,) int64
-        :data:`jnd.kernel.FLAG_AT_BOUND`, ``FLAG_NOT_CONVERGED``, ``FLAG_NO_PAIRS`` bits; -1 where ``jnd`` is NaN.
+        :data:`jnd.kernel.FLAG_AT_BOUND`, ``FLAG_JUMP``, ``FLAG_NO_PAIRS`` bits; -1 where ``jnd`` is NaN.
     visibility : (n,) float64
         Detection probability at the returned displacement (within ``precision`` of the threshold
         unless flagged).
@@ -77,8 +77,8 @@ class ProfileResult:
         return int(np.sum((self.flags > 0) & ((self.flags & kernel.FLAG_AT_BOUND) != 0)))
 
     @property
-    def n_not_converged(self) -> int:
-        return int(np.sum((self.flags > 0) & ((self.flags & kernel.FLAG_NOT_CONVERGED) != 0)))
+    def n_jumps(self) -> int:
+        return int(np.sum((self.flags > 0) & ((self.flags & kernel.FLAG_JUMP) != 0)))
 
     def summary(self) -> dict:
         finite = self.jnd[np.isfinite(self.jnd)]
@@ -90,7 +90,7 @@ class ProfileResult:
             "jnd_median": float(np.median(finite)) if finite.size else None,
             "jnd_max": float(finite.max()) if finite.size else None,
             "flagged_at_bound": self.n_at_bound,
-            "flagged_not_converged": self.n_not_converged,
+            "flagged_jump": self.n_jumps,
             "mean_evaluations": float(self.evaluations[self.flags >= 0].mean()) if finite.size else 0.0,
             "topology": dict(self.topology.counts),
             "settings": self.settings,

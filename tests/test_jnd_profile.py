@@ -119,15 +119,15 @@ def _check_band_or_flagged(prof: Profiler, res, light, n_lights=64):
     upper = prof.topology.diagonal() / 10
     np.testing.assert_allclose(jnd[at_bound], upper)
     assert np.all(res.visibility[at_bound] < TH - PREC)
-    # jumps: the visibility crosses the whole band between d(1 - 1e-9) and d(1 + 1e-9) (the search
-    # brackets the discontinuity to 1e-10 of d)
-    jump = (flags & kernel.FLAG_NOT_CONVERGED) != 0
+    # jumps: the returned displacement is still invisible (below the band) and the visibility is
+    # above the band 1e-9 further (the search brackets the discontinuity to 1e-10 of d)
+    jump = (flags & kernel.FLAG_JUMP) != 0
     if jump.any():
-        below = prof.visibility(np.where(jump[:, None], dirs * jnd[:, None] * (1 - 1e-9), 0.0), light=light,
-                                n_lights=n_lights)
+        below = prof.visibility(np.where(jump[:, None], dirs * jnd[:, None], 0.0), light=light, n_lights=n_lights)
         above = prof.visibility(np.where(jump[:, None], dirs * jnd[:, None] * (1 + 1e-9), 0.0), light=light,
                                 n_lights=n_lights)
         assert np.all(below[jump] < TH - PREC) and np.all(above[jump] > TH + PREC)
+        np.testing.assert_allclose(res.visibility[jump], below[jump], rtol=1e-9)
     assert ok.sum() + at_bound.sum() + jump.sum() == n
     return ok.sum(), at_bound.sum(), jump.sum()
 
