@@ -485,6 +485,10 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
                                               clock=ctx.clock)
         else:
             presenter = SimulatedRatingPresenter(p, ctx.observer, key=ctx.key, seed=ctx.seed, transfer=transfer)
+    except RuntimeError as exc:  # glfw could not open a window (no display, ...): nothing written yet
+        raise JndlabError(str(exc).splitlines()[0]) from None
+    written = False
+    try:
         info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
         if recovered is not None:
             info["truncated_line_saved_to"] = str(recovered)
@@ -493,6 +497,7 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
         sidecar["state"] = "running"
         sidecar["n_trials_logged"] = n_logged
         write_sidecar(files.json, sidecar)
+        written = True
         ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": len(schedule), "tsv": str(files.tsv)})
         with TsvLog(files.tsv, RATING_COLUMNS) as log:
             if n_logged < len(schedule) and not presenter.begin(next_trial=n_logged + 1, n_trials=len(schedule)):
@@ -521,15 +526,16 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
                                         "key": answer.key, "interaction_s": answer.interaction_s})
         if state != "aborted":
             state = "completed"
-    except KeyboardInterrupt:
-        _finish(sidecar, files.json, "aborted", n_logged, interrupted=True)
-        raise
     except BaseException as exc:
-        add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
-                  trials_logged=n_logged)
-        sidecar["n_trials_logged"] = n_logged
-        write_sidecar(files.json, sidecar)
-        if presenter is not None:
+        try:
+            if written and isinstance(exc, KeyboardInterrupt):
+                _finish(sidecar, files.json, "aborted", n_logged, interrupted=True)
+            elif written:
+                add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
+                          trials_logged=n_logged)
+                sidecar["n_trials_logged"] = n_logged
+                write_sidecar(files.json, sidecar)
+        finally:
             presenter.close()
             presenter = None
         raise

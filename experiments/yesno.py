@@ -697,7 +697,11 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
             presenter = WindowPresenter(p, transfer, windowed=ctx.windowed, progress=ctx.progress, hooks=hooks)
         else:
             presenter = SimulatedPresenter(p, ctx.observer, key=ctx.key, seed=ctx.seed, renderer=ctx.renderer)
-        assert tuple(presenter.viewport_px) == tuple(viewport)
+    except RuntimeError as exc:  # glfw could not open a window (no display, ...): nothing written yet
+        raise JndlabError(str(exc).splitlines()[0]) from None
+    assert tuple(presenter.viewport_px) == tuple(viewport)
+    written = False
+    try:
         event = "resume" if existing is not None else "start"
         info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
         if recovered is not None:
@@ -706,6 +710,7 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
         sidecar["state"] = "running"
         sidecar["n_trials_logged"] = n_logged
         write_sidecar(files.json, sidecar)
+        written = True
         ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": len(schedule), "tsv": str(files.tsv)})
         with TsvLog(files.tsv, YESNO_COLUMNS) as log:
             if n_logged < len(schedule) and not presenter.begin(next_trial=n_logged + 1, n_trials=len(schedule)):
@@ -735,16 +740,16 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
                                         "response": answer.response, "key": answer.key, "rt_s": answer.rt_s})
         if state != "aborted":
             state = "completed"
-    except KeyboardInterrupt:
-        state = "aborted"
-        _finish(sidecar, files.json, state, n_logged, interrupted=True)
-        raise
     except BaseException as exc:
-        add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
-                  trials_logged=n_logged)
-        sidecar["n_trials_logged"] = n_logged
-        write_sidecar(files.json, sidecar)
-        if presenter is not None:
+        try:
+            if written and isinstance(exc, KeyboardInterrupt):
+                _finish(sidecar, files.json, "aborted", n_logged, interrupted=True)
+            elif written:
+                add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
+                          trials_logged=n_logged)
+                sidecar["n_trials_logged"] = n_logged
+                write_sidecar(files.json, sidecar)
+        finally:
             presenter.close()
             presenter = None
         raise

@@ -365,3 +365,25 @@ def test_replay_helper_matches_the_log(small, tmp_path):
     assert set(quests) == {"f03.00", "f02.00", "f08.00"} and all(q.n_trials == 6 for q in quests.values())
     assert sidecar["randomisation_key"] == randomisation_key(protocol_sha256=p.sha256, task="csf", participant="p1",
                                                              session=1)
+
+
+def test_cli_refuses_to_rerun_a_completed_session(paper_sessions):
+    import subprocess
+    import sys
+
+    data, result, _ = paper_sessions
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "run", str(CSF), "--participant", "sim01",
+                          "--data-dir", str(data), "--observer", "simulated", "--seed", "3"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        f"jndlab run: error: {result.json}: sub-sim01 ses-1 task-csf is already completed; nothing is overwritten "
+        "(pass --new-session for the next free session)"]
+
+
+def test_text_screens_are_drawn_with_pillow():
+    from experiments.screens import fill, text_image
+
+    img = text_image(fill("Press {yes} or {no}", {"yes": "Y", "no": "N"}), (1920, 1080), font_px=40, luminance=0.8)
+    assert img.dtype == np.float32 and img.shape[0] <= 1080 and img.shape[1] <= 1920
+    assert img.max() == pytest.approx(0.8) and img.min() == 0.0 and (img > 0.4).mean() < 0.3

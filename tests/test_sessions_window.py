@@ -265,3 +265,12 @@ def test_window_rating_runner_refuses_early_ratings_on_an_injected_clock(xvfb, t
     assert len(frame) == 1 and row["rating"] == 4 and row["response_key"] == "4" and row["n_early_keys"] == 1
     assert 11.0 <= row["interaction_s"] < 30.0
     assert row["rotation_s"] > 0.2 and row["yaw_deg"] > 5.0 and row["pitch_deg"] == 0.0
+
+
+def test_without_a_display_the_human_runner_fails_in_one_line_and_writes_nothing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    res = subprocess.run(_csf_command(tmp_path / "data"), env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jndlab run: error: glfw.init() failed") and "X display" in lines[0]
+    assert not [p for p in (tmp_path / "data").rglob("*") if p.is_file()]
