@@ -387,3 +387,16 @@ def test_text_screens_are_drawn_with_pillow():
     img = text_image(fill("Press {yes} or {no}", {"yes": "Y", "no": "N"}), (1920, 1080), font_px=40, luminance=0.8)
     assert img.dtype == np.float32 and img.shape[0] <= 1080 and img.shape[1] <= 1920
     assert img.max() == pytest.approx(0.8) and img.min() == 0.0 and (img > 0.4).mean() < 0.3
+
+
+def test_cli_observer_rates_and_exit_status(small, tmp_path, capsys):
+    from experiments.cli import main
+
+    args = ["run", str(small), "--participant", "c1", "--data-dir", str(tmp_path), "--observer", "simulated", "--quiet"]
+    assert main(args + ["--false-alarm-rate", "0.2", "--lapse-rate", "0.05"]) == 0
+    sidecar = json.loads(next(tmp_path.glob("sub-c1/ses-1/*.json")).read_text())
+    assert sidecar["observer"]["false_alarm_rate"] == 0.2 and sidecar["observer"]["lapse_rate"] == 0.05
+    assert "completed, 18/18 trials logged" in capsys.readouterr().out
+    assert main(args[:-2] + ["--observer", "human", "--lapse-rate", "0.1"]) == 2
+    assert capsys.readouterr().err.strip() == \
+        "jndlab run: error: --false-alarm-rate/--lapse-rate: only with --observer simulated"

@@ -43,6 +43,10 @@ def register(sub) -> None:
     p.add_argument("--params", default=None, metavar="PARAMS.toml",
                    help="perceptual model of the simulated observer, and of the masking protocol's CSF threshold when "
                         "its source is 'params' (default: the paper's)")
+    p.add_argument("--false-alarm-rate", type=float, default=None, metavar="P",
+                   help="simulated Yes/No observer: its false-alarm rate (default: the protocol's [simulation])")
+    p.add_argument("--lapse-rate", type=float, default=None, metavar="P",
+                   help="simulated Yes/No observer: its lapse rate (default: the protocol's [simulation])")
     p.add_argument("--seed", type=_seed, default=0, help="mixed into the session's randomisation (default 0)")
     p.add_argument("--windowed", action="store_true", help="a window of the protocol's resolution, not full screen")
     p.add_argument("--new-session", action="store_true",
@@ -75,11 +79,33 @@ def _printer(quiet: bool, observer: str):
     return report
 
 
+def _observer(args):
+    """``args.observer``, or a SimulatedObserver when its rates are given on the command line."""
+    if args.false_alarm_rate is None and args.lapse_rate is None:
+        return args.observer
+    from jnd.params import load_params
+    from jnd.perception import PerceptualModel
+
+    from ..observers import SimulatedObserver
+    from ..protocol import RatingProtocol, load_protocol
+
+    if args.observer != "simulated":
+        raise ValueError("--false-alarm-rate/--lapse-rate: only with --observer simulated")
+    protocol = load_protocol(args.protocol)
+    if isinstance(protocol, RatingProtocol):
+        raise ValueError("--false-alarm-rate/--lapse-rate: only for Yes/No protocols (csf, masking)")
+    sim = protocol.simulation
+    return SimulatedObserver(load_params(args.params) if args.params else PerceptualModel(),
+                             false_alarm_rate=sim.false_alarm_rate if args.false_alarm_rate is None else args.false_alarm_rate,
+                             lapse_rate=sim.lapse_rate if args.lapse_rate is None else args.lapse_rate,
+                             params_file=args.params)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..session import run_session, summary_line
 
     result = run_session(args.protocol, participant=args.participant, data_dir=args.data_dir,
-                         observer=args.observer, session=args.session, seed=args.seed, params=args.params,
+                         observer=_observer(args), session=args.session, seed=args.seed, params=args.params,
                          new_session=args.new_session, windowed=args.windowed,
                          progress=_printer(args.quiet, args.observer))
     print(summary_line(result), flush=True)
