@@ -397,6 +397,6 @@ def test_cli_observer_rates_and_exit_status(small, tmp_path, capsys):
     sidecar = json.loads(next(tmp_path.glob("sub-c1/ses-1/*.json")).read_text())
     assert sidecar["observer"]["false_alarm_rate"] == 0.2 and sidecar["observer"]["lapse_rate"] == 0.05
     assert "completed, 18/18 trials logged" in capsys.readouterr().out
-    assert main(args[:-2] + ["--observer", "human", "--lapse-rate", "0.1"]) == 2
+    assert main(args[:-3] + ["--observer", "human", "--lapse-rate", "0.1"]) == 2
     assert capsys.readouterr().err.strip() == \
         "jndlab run: error: --false-alarm-rate/--lapse-rate: only with --observer simulated"
