@@ -45,7 +45,6 @@ import warnings
 from dataclasses import dataclass
 from datetime import timedelta
 
-import numpy as np
 
 from jnd.errors import JndlabError
 from quest import Quest, QuestRangeWarning

@@ -127,6 +127,16 @@ class Runner:
         self.proc.stderr.close()
 
 
+def wait_screen(path: Path, ready, timeout: float = 10.0) -> np.ndarray:
+    """The framebuffer once ``ready(image)`` holds (the X server draws a swap shortly after it returns)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        image = read_screen(path)
+        if ready(image) or time.monotonic() > deadline:
+            return image
+        time.sleep(0.05)
+
+
 def xdotool(display: str, *args: str) -> None:
     subprocess.run(["xdotool", *args], env=dict(os.environ, DISPLAY=display), check=True, timeout=30)
 
@@ -146,13 +156,12 @@ def test_window_runner_shows_a_csf_trial_logs_real_keys_and_esc_aborts_resumably
     run = Runner(_csf_command(data), _env(display))
     run.expect(r"^starting trial 1/180")
     run.expect(r"^instructions shown")
-    time.sleep(0.3)
-    instructions = read_screen(framebuffer)
+    instructions = wait_screen(framebuffer, lambda im: im.max() > 150)
     assert instructions.max() > 150 and (instructions > 150).mean() < 0.2  # white text on the dark background
     xdotool(display, "key", "space")
     run.expect(r"^shown: trial 1$")
-    time.sleep(0.5)
-    trial1 = read_screen(framebuffer)
+    # Both planes on screen (grey over much of each half; the blank before them is black, the text sparse).
+    trial1 = wait_screen(framebuffer, lambda im: (im[:, :960] > 50).mean() > 0.05 and (im[:, 960:] > 50).mean() > 0.05)
     xdotool(display, "key", "y")
     run.expect(r"^logged: trial 1/180 response=1 key=y t=")
     run.expect(r"^shown: trial 2$")
