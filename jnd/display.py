@@ -22,6 +22,7 @@ Conventions
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -257,21 +258,27 @@ class Camera:
     def aspect(self) -> float:
         return self.viewport_px[0] / self.viewport_px[1]
 
-    def basis(self) -> np.ndarray:
-        """Rows: the camera's right, up and backward (+z) axes in model coordinates, (3, 3)."""
+    @functools.cached_property
+    def _view(self) -> np.ndarray:
+        # Computed once per camera (the dataclass is frozen): stimulus builders project thousands
+        # of times through the same camera.
         back = _unit(np.subtract(self.position, self.target), "position - target")
         right = np.cross(self.up, back)
         right /= np.linalg.norm(right)
         up = np.cross(back, right)
-        return np.stack([right, up, back])
+        view = np.eye(4)
+        view[:3, :3] = np.stack([right, up, back])
+        view[:3, 3] = -view[:3, :3] @ np.asarray(self.position)
+        view.setflags(write=False)
+        return view
+
+    def basis(self) -> np.ndarray:
+        """Rows: the camera's right, up and backward (+z) axes in model coordinates, (3, 3)."""
+        return self._view[:3, :3].copy()
 
     def view_matrix(self) -> np.ndarray:
         """(4, 4) float64 model-to-eye matrix (column-vector convention: ``eye = V @ [x, 1]``)."""
-        r = self.basis()
-        view = np.eye(4)
-        view[:3, :3] = r
-        view[:3, 3] = -r @ np.asarray(self.position)
-        return view
+        return self._view.copy()
 
     def projection_matrix(self) -> np.ndarray:
         """(4, 4) float64 OpenGL perspective projection (eye to clip coordinates)."""
@@ -296,7 +303,7 @@ class Camera:
     def to_eye(self, points) -> np.ndarray:
         """Model coordinates (..., 3) to eye coordinates (..., 3); in front of the camera ``z < 0``."""
         p = np.asarray(points, dtype=np.float64)
-        view = self.view_matrix()
+        view = self._view
         return p @ view[:3, :3].T + view[:3, 3]
 
     def project_px(self, points) -> tuple[np.ndarray, np.ndarray]:
