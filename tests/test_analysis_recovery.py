@@ -1,0 +1,75 @@
+"""Parameter recovery: a simulated panel through the real session runner, then ``jndlab fit``.
+
+5 simulated observers x 4 sessions of ``protocols/csf.toml`` and ``protocols/masking.toml``
+(offscreen, the real renderer and QUEST), with known true parameters; the fit must give the CSF
+within 10 % at each of the 8 frequencies, the masking curve within 10 % over normalised mask
+contrasts 0.6-4, beta within 20 %, and the true CSF inside the bootstrap 95 % band at >= 7 of the
+8 frequencies.  Twice: with the paper's parameters, and with a CSF peaking near 3 cpd, other
+masking and beta = 2.5 (the protocols, and so QUEST's assumed beta of 3.6 and its priors, stay
+the paper's: the lab does not know the truth).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import simulate_panel
+from jnd.params import load_params, model_to_toml
+from jnd.perception import CSF, Masking, PerceptualModel, Psychometric
+
+REPO = Path(__file__).resolve().parents[1]
+FREQS = np.array([1.12, 2, 2.83, 4, 5.66, 8, 11.30, 16])
+MASKS = np.geomspace(0.6, 4.0, 25)
+
+TRUTHS = {
+    "paper": PerceptualModel(),
+    # A smaller p moves the peak of (f/f0) exp(-f**p) up ((1/p)**(1/p) = 3.3 cpd for p = 0.53; the 1 - a
+    # term pulls it back to 2.99 cpd, CSF.peak_cpd); f0 keeps the peak sensitivity near the paper's (50).
+    "shifted": PerceptualModel(csf=CSF(a=-15.13, f0=0.0105, p=0.53), masking=Masking(k1=0.006, k2=88.29, s=1.0, b=3.0),
+                               psychometric=Psychometric(2.5)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(TRUTHS))
+def test_fit_recovers_the_simulated_panel(tmp_path, name):
+    truth = TRUTHS[name]
+    if name == "shifted":
+        assert 2.8 < truth.csf.peak_cpd() < 3.2  # the premise: a different peak
+    true_params = tmp_path / "truth.toml"
+    true_params.write_text(model_to_toml(truth))
+    results = simulate_panel([REPO / "protocols" / "csf.toml", REPO / "protocols" / "masking.toml"],
+                             data_dir=tmp_path / "data", participants=5, params=true_params, seed=11, processes=2)
+    assert len(results) == 5 * 4 * 2 and all(r.state == "completed" for r in results)
+
+    out = tmp_path / "params.toml"
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "fit", tmp_path / "data", "-o", out,
+                          "--bootstrap", "100", "--json"], capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    fitted = load_params(out)
+
+    csf_err = fitted.csf(FREQS) / truth.csf(FREQS) - 1
+    masking_err = fitted.masking(MASKS) / truth.masking(MASKS) - 1
+    beta_err = fitted.psychometric.beta / truth.psychometric.beta - 1
+    print(f"{name}: CSF rel. error per frequency {np.round(csf_err, 3).tolist()}, masking max "
+          f"{np.abs(masking_err).max():.3f}, beta {fitted.psychometric.beta:.3f} (true {truth.psychometric.beta})")
+    assert np.all(np.abs(csf_err) < 0.10)
+    assert np.all(np.abs(masking_err) < 0.10)
+    assert abs(beta_err) < 0.20
+
+    # The true CSF inside the bootstrap band: recompute the band from the same fit in-process.
+    from analysis.fit import FitOptions, band_at, fit_folder
+
+    result = fit_folder(tmp_path / "data", FitOptions(n_boot=100, n_slope_sim=0, seed=0))
+    lo, hi = band_at(result.bootstrap["csf_band"], result.bootstrap["band_frequency_cpd"], FREQS)
+    inside = (truth.csf(FREQS) >= lo) & (truth.csf(FREQS) <= hi)
+    print(f"{name}: true CSF inside the 95 % band at {int(inside.sum())} of 8 frequencies")
+    assert inside.sum() >= 7
+    assert summary["psychometric"]["beta_ci95"][0] < summary["psychometric"]["beta"] < summary["psychometric"]["beta_ci95"][1]
