@@ -731,7 +731,7 @@ class ViewSpec:
 
     The initial camera is :meth:`jnd.display.Camera.framing` of the reference (the JND model's
     default camera): on its +z side at ``camera_distance_factor`` times its bounding-box diagonal.
-    The arrow keys orbit it around the mesh (see :mod:`experiments.rating` for why not the mouse).
+    Dragging with the mouse (any button) orbits it around the mesh, as do the arrow keys.
 
     Parameters
     ----------
@@ -742,12 +742,15 @@ class ViewSpec:
         While a rotation key is held.
     max_pitch_deg : float, degrees
         Largest elevation above or below the initial view.
+    mouse_deg_per_px : float, degrees per pixel
+        Orbit per pixel of mouse drag.
     """
 
     fov_deg: float = 60.0
     camera_distance_factor: float = 1.0
     rotation_speed_deg_s: float = 45.0
     max_pitch_deg: float = 80.0
+    mouse_deg_per_px: float = 0.3
 
     def __post_init__(self) -> None:
         _put(self, "fov_deg", _finite("fov_deg", self.fov_deg, lo=1.0, hi=150.0))
@@ -755,6 +758,7 @@ class ViewSpec:
         _put(self, "rotation_speed_deg_s", _finite("rotation_speed_deg_s", self.rotation_speed_deg_s, lo=0.0, lo_open=True,
                                                    hi=720.0))
         _put(self, "max_pitch_deg", _finite("max_pitch_deg", self.max_pitch_deg, lo=0.0, hi=89.0))
+        _put(self, "mouse_deg_per_px", _finite("mouse_deg_per_px", self.mouse_deg_per_px, lo=0.0, lo_open=True, hi=10.0))
 
 
 @dataclass(frozen=True)

@@ -16,11 +16,10 @@ not wait; a simulated rater lives on a virtual clock: it presses its rating at
 ``response_time_s`` after the onset and, if refused, again every second until accepted.  Pauses
 restart the trial (its pair, its clock and its early-key count).
 
-Interaction.  The paper let observers rotate freely with the mouse; the glfw window of
-``stimuli.window`` reports only key events, so here the arrow keys orbit the camera (yaw about the
-vertical axis, pitch up to ``view.max_pitch_deg``) at ``view.rotation_speed_deg_s`` while held, and
-the time spent rotating is logged (``rotation_s``).  Mouse rotation needs cursor and button events
-from the window (requested in ``NOTES-sessions.md``).
+Interaction.  As in the paper, observers rotate freely with the mouse: dragging (any button held)
+orbits the camera about the bounding-box centre, ``view.mouse_deg_per_px`` degrees per pixel (yaw
+about the vertical axis, pitch up to ``view.max_pitch_deg``); the arrow keys do the same at
+``view.rotation_speed_deg_s`` while held.  The time spent rotating is logged (``rotation_s``).
 
 Simulated rater (:class:`experiments.observers.SimulatedRater`): the JND score ``S`` of the noise
 (Eq. 19, :func:`jnd.score.jnd_score`) of the stimulus against its reference under the protocol's
@@ -240,7 +239,7 @@ class SimulatedRatingPresenter:
 
 
 class WindowRatingPresenter:
-    """A person rating at a glfw window: arrow keys rotate, rating keys after ``min_interaction_s`` (module docstring).
+    """A person rating at a glfw window: mouse drags and arrow keys rotate, rating keys after ``min_interaction_s`` (module docstring).
 
     Parameters
     ----------
@@ -345,16 +344,34 @@ class WindowRatingPresenter:
             self.progress("shown", {"trial": info.trial, "stimulus": info.entry.stimulus, "light": info.light})
             last = time.monotonic()
             paused = False
+            drag_from = None  # cursor position of the last drag event, while a mouse button is held
+            self.window.mouse_events()  # discard clicks made before the pair appears
             while True:
-                events = self.window.wait_events(1 / 60 if held else 0.05)
+                events = self.window.wait_events(1 / 60 if (held or drag_from) else 0.05)
                 now = time.monotonic()
                 dt, last = now - last, now
+                moved = False
                 if held:
                     dyaw = sum(rotation[key][0] for key in held)
                     dpitch = sum(rotation[key][1] for key in held)
                     yaw = (yaw + dyaw * v.rotation_speed_deg_s * dt) % 360.0
                     pitch = max(-v.max_pitch_deg, min(v.max_pitch_deg, pitch + dpitch * v.rotation_speed_deg_s * dt))
+                    moved = True
+                for m in self.window.mouse_events():
+                    if m.action == "press":
+                        drag_from = (m.x_px, m.y_px)
+                    elif m.action == "release":
+                        drag_from = None
+                    elif drag_from is not None:
+                        # right drag turns the model right; up drag tilts it up (screen y grows downwards)
+                        yaw = (yaw + (m.x_px - drag_from[0]) * v.mouse_deg_per_px) % 360.0
+                        pitch = max(-v.max_pitch_deg,
+                                    min(v.max_pitch_deg, pitch + (drag_from[1] - m.y_px) * v.mouse_deg_per_px))
+                        drag_from = (m.x_px, m.y_px)
+                        moved = True
+                if held or drag_from is not None:
                     rotation_s += dt
+                if moved:
                     self.renderer.draw_pair(reference, test, orbit(camera0, yaw, pitch), info.light)
                     self.window.swap()
                 for e in events:
@@ -464,8 +481,9 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
             "n_trials_logged": 0,
             "view": {"camera": "jnd.display.Camera.framing of the reference", "fov_deg": p.view.fov_deg,
                      "camera_distance_factor": p.view.camera_distance_factor,
-                     "rotation": "arrow keys (orbit about the bounding-box centre)",
-                     "rotation_speed_deg_s": p.view.rotation_speed_deg_s, "max_pitch_deg": p.view.max_pitch_deg},
+                     "rotation": "mouse drag or arrow keys (orbit about the bounding-box centre)",
+                     "rotation_speed_deg_s": p.view.rotation_speed_deg_s, "max_pitch_deg": p.view.max_pitch_deg,
+                     "mouse_deg_per_px": p.view.mouse_deg_per_px},
             "keys": {k: list(getattr(p.keys, k)) for k in ("ratings", "rotate_left", "rotate_right", "rotate_up",
                                                            "rotate_down", "start", "pause", "resume", "abort")},
             "history": [],

@@ -59,6 +59,30 @@ class KeyEvent:
     time_s: float
 
 
+@dataclass(frozen=True)
+class MouseEvent:
+    """A mouse button press or release, or a cursor move while a button is held (a drag).
+
+    Attributes
+    ----------
+    action : {"press", "release", "move"}
+    button : {"left", "right", "middle"} or None
+        The button pressed or released; for a move, the first button held.
+    x_px, y_px : float, screen coordinates (pixels from the window's top-left corner)
+    time_s : float, seconds
+        ``glfw.get_time()`` when the event was processed (the clock of :class:`KeyEvent`).
+    """
+
+    action: str
+    button: str | None
+    x_px: float
+    y_px: float
+    time_s: float
+
+
+_BUTTONS = {0: "left", 1: "right", 2: "middle"}
+
+
 class _GlfwWarnings:
     """Collect glfw warnings during a block, so that a failure can quote them."""
 
@@ -124,6 +148,8 @@ class Window:
         self._handle = None
         self._key_callback: Callable[[KeyEvent], None] | None = None
         self._events: deque[KeyEvent] = deque()
+        self._mouse: deque[MouseEvent] = deque()
+        self._buttons_down: list[str] = []
         with _GlfwWarnings() as caught:
             if not glfw.init():
                 raise RuntimeError(f"glfw.init() failed ({caught.messages()}); glfw needs an X display "
@@ -169,6 +195,8 @@ class Window:
                 if hide_cursor if hide_cursor is not None else fullscreen:
                     glfw.set_input_mode(handle, glfw.CURSOR, glfw.CURSOR_HIDDEN)
                 glfw.set_key_callback(handle, self._on_key)
+                glfw.set_mouse_button_callback(handle, self._on_mouse_button)
+                glfw.set_cursor_pos_callback(handle, self._on_cursor)
             self.ctx = moderngl.create_context(require=330)
         except BaseException:
             self._terminate()
@@ -206,6 +234,28 @@ class Window:
             self._key_callback(event)
         else:
             self._events.append(event)
+
+    def _on_mouse_button(self, handle, button, action, mods) -> None:
+        name = _BUTTONS.get(button)
+        if name is None:
+            return
+        x, y = glfw.get_cursor_pos(handle)
+        kind = "press" if action == glfw.PRESS else "release"
+        if kind == "press":
+            self._buttons_down.append(name)
+        elif name in self._buttons_down:
+            self._buttons_down.remove(name)
+        self._mouse.append(MouseEvent(kind, name, float(x), float(y), glfw.get_time()))
+
+    def _on_cursor(self, handle, x, y) -> None:
+        if self._buttons_down:  # only drags are recorded: a resting hand must not flood the queue
+            self._mouse.append(MouseEvent("move", self._buttons_down[0], float(x), float(y), glfw.get_time()))
+
+    def mouse_events(self) -> list[MouseEvent]:
+        """Return (and forget) the mouse events queued by the last :meth:`poll_events`/:meth:`wait_events`."""
+        events = list(self._mouse)
+        self._mouse.clear()
+        return events
 
     def set_key_callback(self, callback: Callable[[KeyEvent], None] | None) -> None:
         """Call ``callback(event)`` for every key event instead of queueing it for :meth:`poll_events`."""

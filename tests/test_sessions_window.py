@@ -276,6 +276,40 @@ def test_window_rating_runner_refuses_early_ratings_on_an_injected_clock(xvfb, t
     assert row["rotation_s"] > 0.2 and row["yaw_deg"] > 5.0 and row["pitch_deg"] == 0.0
 
 
+def test_window_rating_runner_rotates_with_a_real_mouse_drag(xvfb, tmp_path, mesh_path):
+    from test_sessions_rating import make_validation
+
+    display, _ = xvfb
+    protocol = make_validation(tmp_path, mesh_path("cow.obj"), n_dummy=0, levels=(1,))
+    offset = tmp_path / "offset"
+    offset.write_text("0")
+    run = Runner([sys.executable, "-c", RATING_SCRIPT, str(protocol), str(tmp_path / "data"), str(offset)],
+                 _env(display))
+    run.expect(r"^instructions shown")
+    xdotool(display, "key", "space")
+    run.expect(r"^shown: trial 1$")
+    # drag 100 px right and 50 px up with the left button: yaw +30 deg, pitch +15 deg at 0.3 deg/px
+    xdotool(display, "mousemove", "600", "500")
+    xdotool(display, "mousedown", "1")
+    for k in range(1, 11):
+        xdotool(display, "mousemove", str(600 + 10 * k), str(500 - 5 * k))
+        time.sleep(0.03)
+    xdotool(display, "mouseup", "1")
+    time.sleep(0.2)
+    offset.write_text("11")
+    time.sleep(0.2)
+    xdotool(display, "key", "2")
+    run.expect(r"^logged: trial 1/3 rating=2")
+    run.expect(r"^shown: trial 2$")
+    xdotool(display, "key", "Escape")
+    run.expect(r"^pause$")
+    xdotool(display, "key", "q")
+    assert run.wait() == 3
+    row = read_tsv(next((tmp_path / "data").glob("sub-h01/ses-1/*_beh.tsv"))).iloc[0]
+    assert row["yaw_deg"] == pytest.approx(30.0, abs=1.0) and row["pitch_deg"] == pytest.approx(15.0, abs=1.0)
+    assert row["rotation_s"] > 0.2
+
+
 def test_without_a_display_the_human_runner_fails_in_one_line_and_writes_nothing(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     res = subprocess.run(_csf_command(tmp_path / "data"), env=env, capture_output=True, text=True, timeout=120)
