@@ -19,7 +19,7 @@ import sys
 from jnd.errors import JndlabError
 
 #: Sub-command modules, in the order ``jndlab --help`` lists them.
-COMMANDS: tuple[str, ...] = ("profile", "render", "run", "fit", "ratings", "noise", "mrms", "simplify", "quantize")
+COMMANDS: tuple[str, ...] = ("profile", "render", "run", "fit", "ratings", "noise", "mrms", "simplify", "quantize", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
