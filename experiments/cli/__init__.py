@@ -19,7 +19,7 @@ import sys
 from jnd.errors import JndlabError
 
 #: Sub-command modules, in the order ``jndlab --help`` lists them.
-COMMANDS: tuple[str, ...] = ("profile", "render", "run", "fit", "ratings", "noise", "mrms", "simplify", "quantize", "demo")
+COMMANDS: tuple[str, ...] = ("profile", "render", "run", "fit", "ratings", "noise", "mrms", "simplify", "quantize", "stimulus-set", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"experiments.cli.{name}").register(sub)
+        importlib.import_module(f"experiments.cli.{name.replace('-', '_')}").register(sub)
     return parser
 
 

@@ -1,0 +1,120 @@
+"""Building the validation study's noisy meshes from its stimulus list (paper §5.1).
+
+For every (reference, noise level, direction) of the list, the JND-modulated noise is generated
+(light-independent JND, as the paper does for an interactive study, under the protocol display
+seen from the list's viewing distance), then the uniform and roughness noises of the same level
+are scaled so that the JND mesh has the largest MRMS (:func:`jnd.noise.match_mrms`).  Signs and
+directions come from one seed, the same for the three methods.  Each stimulus is written where
+the list says; a file that already exists is kept as it is (never regenerated or replaced), and
+its MRMS is measured.  The list is written out again with its ``mrms`` column filled in.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from jnd.display import Display
+from jnd.errors import JndlabError
+from jnd.mesh import load_mesh
+
+from .outputs import atomic_write_text, write_values
+from .protocol import load_stimulus_list
+
+NOISE_METHODS = ("jnd", "uniform", "roughness")
+
+
+@dataclass(frozen=True)
+class BuiltStimulus:
+    stimulus: str
+    written: bool
+    mrms: float
+    beta: float | None
+
+
+def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Display | None = None,
+                       n_samples: int = 200_000, overwrite_list: bool = False, say=print) -> list[BuiltStimulus]:
+    """Generate the missing stimuli of a stimulus list and write the list with MRMS filled in.
+
+    Parameters
+    ----------
+    list_path : path
+        A stimulus list (:func:`experiments.protocol.load_stimulus_list`).
+    output_list : path
+        Where to write the completed list, in the folder of ``list_path`` (its paths are relative to
+        it); it may be ``list_path`` itself only with ``overwrite_list``.
+    seed : int
+        Seed of the noise signs and directions.
+    display : Display, optional
+        Display and observer distance of the study (default: the paper's 23-inch screen at 50 cm).
+    """
+    from jnd.mrms import MrmsReference
+    from jnd.noise import NoiseOptions, add_noise, match_mrms
+    from jnd.profile import Profiler
+
+    list_path, output_list = Path(list_path), Path(output_list)
+    if output_list.exists() and not overwrite_list:
+        raise JndlabError(f"{output_list}: already exists (pass --overwrite to replace the list)")
+    if output_list.resolve().parent != list_path.resolve().parent:
+        raise JndlabError(f"{output_list}: must be in the folder of {list_path} (its mesh paths are relative to it)")
+    entries = load_stimulus_list(list_path)
+    for e in entries:
+        if e.noise_method not in NOISE_METHODS:
+            raise JndlabError(f"{list_path}: line {e.line}: noise_method {e.noise_method!r} (expected {', '.join(NOISE_METHODS)})")
+        if e.direction not in ("normal", "random"):
+            raise JndlabError(f"{list_path}: line {e.line}: direction {e.direction!r} (expected normal or random)")
+    built: dict[str, BuiltStimulus] = {}
+    groups: dict[Path, list] = {}
+    for e in entries:
+        groups.setdefault(Path(e.reference_path).resolve(), []).append(e)
+    for ref_path, group in groups.items():
+        start = time.perf_counter()
+        mesh = load_mesh(ref_path)
+        profiler = Profiler(mesh, display=display or Display())
+        reference = MrmsReference(mesh, n_samples=n_samples, seed=0)
+        for level, direction in sorted({(e.noise_level, e.direction) for e in group}):
+            todo = [e for e in group if (e.noise_level, e.direction) == (level, direction)]
+            jnd_opts = NoiseOptions(method="jnd", level=level, direction=direction, seed=seed)
+            jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
+            for e in todo:
+                path = Path(e.stimulus_path)
+                if path.exists():
+                    built[e.stimulus] = BuiltStimulus(e.stimulus, False, reference.mrms(load_mesh(path)).mrms, None)
+                    continue
+                if e.noise_method == "jnd":
+                    noise = jnd_noise
+                else:
+                    noise = match_mrms(mesh, e.noise_method, jnd_options=jnd_opts, profiler=profiler,
+                                       jnd_noise=jnd_noise, reference=reference).noise
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_values(path, noise.mesh, {"magnitude": noise.magnitude})
+                built[e.stimulus] = BuiltStimulus(e.stimulus, True, reference.mrms(noise.mesh).mrms, noise.options.level)
+        say(f"{ref_path.name}: {len(group)} stimuli ({sum(built[e.stimulus].written for e in group)} written) "
+            f"in {time.perf_counter() - start:.1f} s")
+    _write_list(list_path, output_list, built, overwrite=overwrite_list)
+    return [built[e.stimulus] for e in entries]
+
+
+def _write_list(source: Path, target: Path, built: dict, *, overwrite: bool) -> None:
+    """The source list with an ``mrms`` column (added or filled); comments and order kept."""
+    lines = source.read_text(encoding="utf-8").splitlines()
+    out, header = [], None
+    for line in lines:
+        if not line.strip() or line.lstrip().startswith("#"):
+            out.append(line)
+            continue
+        cells = line.split("\t")
+        if header is None:
+            header = [c.strip() for c in cells]
+            if "mrms" not in header:
+                header.append("mrms")
+            out.append("\t".join(header))
+            continue
+        row = dict(zip(header, [c.strip() for c in cells]))
+        b = built.get(row["stimulus"])
+        row["mrms"] = f"{b.mrms:.6g}" if b is not None and np.isfinite(b.mrms) else row.get("mrms", "n/a")
+        out.append("\t".join(row.get(c, "n/a") for c in header))
+    atomic_write_text(target, "\n".join(out) + "\n", overwrite=overwrite)
