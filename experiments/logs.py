@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -373,21 +372,10 @@ def read_tsv(path, *, method: str | None = None):
 
 def write_sidecar(path, sidecar: dict) -> Path:
     """Write the sidecar atomically (temporary file in the same folder, fsync, rename, fsync the folder)."""
-    path = Path(path)
+    from .outputs import atomic_write_text
+
     text = json.dumps(sidecar, indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(text.encode("utf-8"))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    fsync_dir(path.parent)
-    return path
+    return atomic_write_text(path, text, overwrite=True)
 
 
 def read_sidecar(path) -> dict:
