@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test bench demo clean
+.PHONY: install test bench demo validation-stimuli clean
 
 install: $(STAMP)
 
@@ -19,6 +19,15 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
+
+# The whole pipeline on the embedded default (simulated panel, fit, profile, heat map, quantization,
+# simplification); replaces only a previous demo's demo-output/.
+demo: $(STAMP)
+	$(VENV)/bin/jndlab demo -o demo-output --overwrite
+
+# The validation study's noisy meshes (from ../shared/meshes), for protocols/validation.toml.
+validation-stimuli: $(STAMP)
+	$(VENV)/bin/jndlab stimulus-set protocols/validation-stimuli.tsv -o protocols/validation-stimuli.tsv --overwrite
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache demo-output
