@@ -34,7 +34,7 @@ def _timed(label: str, budget: float | None, fn):
 def bench_noise(mesh) -> None:
     from jnd.mrms import MrmsReference
     from jnd.noise import NoiseOptions, add_noise, match_mrms
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
 
     print(f"noise ({mesh.source}, {mesh.n_vertices} vertices, light-independent, 64 lights)")
     for direction in ("normal", "random"):
@@ -79,7 +79,7 @@ def bench_simplify(name: str, *, budget: float | None) -> None:
     import fast_simplification
 
     from jnd.mesh import load_mesh
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
     from jnd.simplification import flipped_faces, manifold_report, simplification_score, simplify
 
     mesh = load_mesh(MESHES / name)
@@ -122,7 +122,7 @@ def main() -> None:
     from jnd.mesh import load_mesh
 
     # Compile (or load the cached) numba kernels before timing.
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
 
     cow = load_mesh(MESHES / "cow.obj")
     Profiler(cow).thresholds(light="independent")

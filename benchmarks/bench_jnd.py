@@ -28,7 +28,7 @@ CHILD = r"""
 import json, resource, sys, time
 t0 = time.perf_counter()
 from jnd.mesh import load_mesh
-from jnd.profile import Profiler
+from jnd.profiler import Profiler
 import numpy as np
 warm = Profiler(load_mesh(sys.argv[1]))
 warm.thresholds(light=sys.argv[2], n_lights=int(sys.argv[3]), vertices=np.arange(10))

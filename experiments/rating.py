@@ -203,7 +203,7 @@ class SimulatedRatingPresenter:
             return float(entry.jnd_score)
         key = (str(entry.stimulus_path), light)
         if key not in self._scores:
-            from jnd.profile import Profiler
+            from jnd.profiler import Profiler
             from jnd.score import jnd_score
 
             res = self.protocol.display.resolution_px

@@ -53,7 +53,7 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
     """
     from jnd.mrms import MrmsReference
     from jnd.noise import NoiseOptions, add_noise, match_mrms
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
 
     list_path, output_list = Path(list_path), Path(output_list)
     if output_list.exists() and not overwrite_list:

@@ -7,8 +7,7 @@ vertices; :class:`jnd.Profiler` computes several profiles or visibilities of one
 from .display import Camera, Display
 from .mesh import Mesh, load_mesh
 from .perception import CSF, Masking, PerceptualModel, Psychometric
-from .profile import Profiler, ProfileResult, profile_details
-from .profile import profile  # noqa: E402  (the function; the module stays importable as jnd.profile)
+from .profiler import Profiler, ProfileResult, profile, profile_details
 
 __all__ = [
     "CSF", "Camera", "Display", "Masking", "Mesh", "PerceptualModel", "ProfileResult", "Profiler", "Psychometric",

@@ -43,7 +43,7 @@ from .lighting import DEFAULT_N_LIGHTS
 from .mesh import Mesh
 from .mrms import DEFAULT_SAMPLES, MrmsReference, MrmsResult
 from .perception import PerceptualModel
-from .profile import Profiler
+from .profiler import Profiler
 from .roughness import local_roughness_merged
 from .score import first_copies
 

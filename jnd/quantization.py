@@ -25,7 +25,7 @@ from .display import Camera, Display
 from .lighting import DEFAULT_N_LIGHTS
 from .mesh import Mesh
 from .perception import PerceptualModel
-from .profile import Profiler
+from .profiler import Profiler
 from .score import jnd_score
 
 #: Quantization levels the CLI sweeps by default (bits per coordinate).
@@ -130,7 +130,7 @@ def quantization_sweep(
     bits : iterable of int
         Levels to evaluate (bits per coordinate).
     light, n_lights, upper_bound
-        JND settings (:meth:`jnd.profile.Profiler.thresholds`); light-independent by default.
+        JND settings (:meth:`jnd.profiler.Profiler.thresholds`); light-independent by default.
     profiler : Profiler, optional
         The JND set-up of ``mesh``; built from ``display``, ``camera``, ``model`` if absent.
 

@@ -14,7 +14,7 @@ Choices the paper leaves open, made here:
   JND (the ratio is then an upper estimate of the true one).
 - The light is the light-independent mode by default (``light="independent"``): the score is meant
   for meshes viewed interactively, where the light moves with the camera relative to the model, and
-  the minimum over lights is the conservative JND.  Any light of :meth:`jnd.profile.Profiler.thresholds`
+  the minimum over lights is the conservative JND.  Any light of :meth:`jnd.profiler.Profiler.thresholds`
   can be passed instead.
 """
 
@@ -26,7 +26,7 @@ import numpy as np
 
 from .directions import vertex_frames
 from .lighting import DEFAULT_N_LIGHTS
-from .profile import Profiler
+from .profiler import Profiler
 
 
 @dataclass(frozen=True, eq=False)

@@ -62,7 +62,7 @@ from .lighting import DEFAULT_N_LIGHTS
 from .mesh import Mesh
 from .mrms import surface_index
 from .perception import PerceptualModel
-from .profile import Profiler
+from .profiler import Profiler
 from .roughness import boundary_vertices
 from .score import ScoreResult, first_copies, jnd_score
 from .topology import build_topology
@@ -507,7 +507,7 @@ def simplify(
         Edge- and vertex-manifold, consistently oriented triangle mesh.
     options : SimplifyOptions
     display, camera, model : optional
-        Viewing conditions and perceptual model (defaults as :class:`jnd.profile.Profiler`); the
+        Viewing conditions and perceptual model (defaults as :class:`jnd.profiler.Profiler`); the
         camera is fixed from the original mesh.
     progress : bool
         Show a progress bar on stderr.

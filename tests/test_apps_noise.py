@@ -8,7 +8,7 @@ import pytest
 from jnd.mesh import Mesh, load_mesh
 from jnd.mrms import MrmsReference
 from jnd.noise import NoiseOptions, add_noise, match_mrms, noise_signs_and_directions
-from jnd.profile import Profiler
+from jnd.profiler import Profiler
 from jnd.roughness import local_roughness
 
 

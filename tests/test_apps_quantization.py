@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jnd.mesh import Mesh, load_mesh
-from jnd.profile import Profiler
+from jnd.profiler import Profiler
 from jnd.quantization import quantization_sweep, quantize, quantize_vertices
 from jnd.score import jnd_score
 

@@ -8,7 +8,7 @@ import trimesh
 
 from jnd.errors import JndlabError
 from jnd.mesh import Mesh, load_mesh
-from jnd.profile import Profiler
+from jnd.profiler import Profiler
 from jnd.simplification import (
     SimplifyOptions,
     _select,

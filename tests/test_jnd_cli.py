@@ -13,7 +13,7 @@ import trimesh
 from jnd.mesh import load_mesh
 from jnd.params import model_to_toml
 from jnd.perception import CSF, PerceptualModel
-from jnd.profile import profile
+from jnd.profiler import profile
 
 
 def jndlab(*args, cwd=None):

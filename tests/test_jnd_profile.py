@@ -13,7 +13,7 @@ from jnd import kernel
 from jnd.display import Camera, Display
 from jnd.lighting import IndependentLights
 from jnd.mesh import Mesh, load_mesh
-from jnd.profile import Profiler, profile, profile_details
+from jnd.profiler import Profiler, profile, profile_details
 
 from jnd_reference import Reference
 

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from jnd.mesh import load_mesh
     from jnd.mrms import MrmsReference
     from jnd.noise import NoiseOptions, add_noise, match_mrms
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
 
     from ..outputs import write_values
     from .common import display_from_args, model_from_args, print_json

@@ -61,7 +61,7 @@ def _direction(args):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
 
     from ..outputs import write_values
     from .common import display_from_args, model_from_args, print_json

@@ -80,7 +80,7 @@ def _plot(path: Path, sweep, title: str, overwrite: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jnd.mesh import load_mesh
-    from jnd.profile import Profiler
+    from jnd.profiler import Profiler
     from jnd.quantization import quantization_sweep
 
     from .common import display_from_args, model_from_args, print_json
