@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import time
 from functools import lru_cache
 
 import numpy as np
+
+from jnd.errors import JndlabError
 
 
 @lru_cache(maxsize=8)
@@ -50,3 +53,100 @@ def fill(template: str, names: dict[str, str]) -> str:
     for k, v in names.items():
         out = out.replace("{" + k + "}", v)
     return out
+
+
+class WindowSession:
+    """What the window presenters of every task share: the glfw window and renderer, text screens,
+    waiting for keys, the pause screen and the instructions.
+
+    Parameters
+    ----------
+    protocol : a protocol with ``display``, ``keys``, ``instructions`` and ``task``
+    transfer : GammaTransfer or Calibration
+    windowed : bool
+        A window of the protocol's resolution instead of full screen.
+    progress : callable(event, info)
+    hooks : object with ``pause()`` and ``resume()``
+        Called when the participant pauses and resumes (the engine rewrites the sidecar).
+    """
+
+    def __init__(self, protocol, transfer, *, windowed: bool, progress, hooks) -> None:
+        from stimuli.render import Renderer
+        from stimuli.window import Window
+
+        self.protocol = protocol
+        self.progress = progress
+        self.hooks = hooks
+        self.keys = protocol.keys
+        res = protocol.display.resolution_px
+        self.window = Window(size_px=res if windowed else None, fullscreen=not windowed,
+                             title=f"jndlab {protocol.task}", bits_per_channel=protocol.display.bits_per_channel)
+        try:
+            if self.window.framebuffer_size_px != res:
+                raise JndlabError(f"the window is {self.window.framebuffer_size_px[0]}x{self.window.framebuffer_size_px[1]}"
+                                  f" pixels but {protocol.source} has display.resolution_px = {list(res)}: the stimuli "
+                                  "would have the wrong size (set the screen's mode, or the protocol)")
+            self.renderer = Renderer(self.window, transfer=transfer, dither=protocol.display.dither,
+                                     background=protocol.display.background)
+        except BaseException:
+            self.window.close()
+            raise
+        self.viewport_px = (res[0] // 2, res[1])
+        self.names = self.keys.names()
+        self._blank_since = time.monotonic()
+
+    def rendering_info(self) -> dict:
+        w = self.window
+        return {"target": "window", "fullscreen": w.fullscreen, "frame_px": list(w.framebuffer_size_px),
+                "viewport_px": list(self.viewport_px), "bits_per_channel": w.bits_per_channel,
+                "refresh_rate_hz": w.refresh_rate_hz, "gl_renderer": w.ctx.info.get("GL_RENDERER")}
+
+    def _text(self, template: str) -> None:
+        ins = self.protocol.instructions
+        bg = self.protocol.display.background
+        img = text_image(fill(template, self.names), self.window.framebuffer_size_px, font_px=ins.font_px,
+                         luminance=ins.luminance, background=bg)
+        self.renderer.show_image(img, background=bg)
+        self.window.swap()
+
+    def _blank(self) -> None:
+        self.renderer.show_uniform(self.protocol.display.background)
+        self.window.swap()
+        self._blank_since = time.monotonic()
+
+    def _wait(self, keys) -> str | None:
+        """The next pressed key among ``keys``; None if the window was closed."""
+        while not self.window.should_close:
+            for e in self.window.wait_events(0.05):
+                if e.action == "press" and e.key in keys:
+                    return e.key
+        return None
+
+    def _pause(self) -> bool:
+        """The pause screen: True to resume, False to abort."""
+        self.hooks.pause()
+        self.progress("pause", {})
+        self._text(self.protocol.instructions.pause_text)
+        key = self._wait(set(self.keys.resume) | set(self.keys.abort))
+        if key is None or key in self.keys.abort:
+            return False
+        self.hooks.resume()
+        self.progress("continue", {})
+        return True
+
+    def begin(self, *, next_trial: int, n_trials: int) -> bool:
+        """The instructions; True once the participant starts, False if they abort."""
+        text = self.protocol.instructions.text
+        if next_trial > 1:
+            text += f"\n\n(Continuing the session: trial {next_trial} of {n_trials}.)"
+        while True:
+            self._text(text)
+            self.progress("instructions", {"next_trial": next_trial})
+            key = self._wait(set(self.keys.start) | set(self.keys.pause))
+            if key is None:
+                return False
+            if key in self.keys.start:
+                self._blank()
+                return True
+            if not self._pause():
+                return False
