@@ -33,6 +33,8 @@ class CSFFit:
         The fitted points and their standard errors (log10 units).
     rms_residual : float
         Root-mean-square residual in log10 sensitivity.
+    at_bound : tuple of str
+        Parameters whose fit ended on the search box (:data:`_BOUNDS`): the data do not pin them down.
     """
 
     csf: CSF
@@ -40,6 +42,7 @@ class CSFFit:
     log10_sensitivity: np.ndarray
     se: np.ndarray
     rms_residual: float
+    at_bound: tuple = ()
 
 
 #: Search box in the fitted coordinates (log(1 - a), log f0, log p): 1 - a in [1e-3, 1e4],
@@ -90,8 +93,9 @@ def fit_csf(frequency_cpd, log10_sensitivity, se=None, *, start: CSF | None = No
     a, f0, p = _unpack(best.x)
     csf = CSF(a=a, f0=f0, p=p)
     resid = np.log10(csf(f)) - y
+    at_bound = tuple(name for name, active in zip(("a", "f0", "p"), best.active_mask) if active != 0)
     return CSFFit(csf=csf, frequency_cpd=f, log10_sensitivity=y, se=np.asarray(se if se is not None else np.full_like(y, np.nan), float),
-                  rms_residual=float(np.sqrt(np.mean(resid**2))))
+                  rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound)
 
 
 def csf_points(thresholds: pd.DataFrame) -> pd.DataFrame:

@@ -23,6 +23,7 @@ The pooled fits are what ``params.toml`` holds.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -80,6 +81,7 @@ class FitResult:
     masking_points: pd.DataFrame
     bootstrap: dict = field(default_factory=dict)
     folder: Folder | None = None
+    warnings: tuple = ()
 
     def ci(self, name: str) -> tuple[float, float] | None:
         """95 % bootstrap interval of a parameter (``csf.a``, ``masking.gain``, ``psychometric.beta``, ...)."""
@@ -100,6 +102,8 @@ class FitResult:
             "psychometric": {"beta": m.psychometric.beta},
             "participants": sorted(self.csf_by_participant),
             "n_thresholds": int(len(self.thresholds)),
+            "masking_fitted": self.masking is not None,
+            "warnings": list(self.warnings),
         }
         if self.slope is not None:
             info = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.slope_info.items()}
@@ -154,13 +158,25 @@ def _slope_data(folder: Folder, sessions: dict | None = None, *, with_staircases
 
 
 def _rates(folder: Folder) -> tuple[float, float]:
-    """False-alarm and lapse rates the protocol's QUEST assumed: gamma, and lapse = delta * (1 - gamma)."""
+    """False-alarm and lapse rates the protocols' QUEST assumed: gamma, and lapse = delta * (1 - gamma).
+
+    All logs must agree (one pair of rates is fixed for the joint fit); otherwise fit them instead.
+    """
+    rates = {}
     for log in folder.logs:
         q = log.sidecar.get("quest")
         if isinstance(q, dict) and "gamma" in q and "delta" in q:
             gamma = float(q["gamma"])
-            return gamma, float(q["delta"]) * (1.0 - gamma)
-    return 0.0, 0.0
+            rates[log.tsv] = (gamma, float(q["delta"]) * (1.0 - gamma))
+    if not rates:
+        raise LogError("no sidecar gives QUEST's gamma and delta, needed to fix the false-alarm and lapse rates")
+    distinct = sorted(set(rates.values()))
+    if len(distinct) > 1:
+        first = next(iter(rates))
+        other = next(p for p, r in rates.items() if r != rates[first])
+        raise LogError(f"{other}: QUEST's false-alarm/lapse rates {rates[other]} differ from {first}'s {rates[first]}; "
+                       "fit them instead (--fit-rates)")
+    return distinct[0]
 
 
 def _fit_pooled(thresholds: pd.DataFrame, *, start: PerceptualModel | None = None):
@@ -199,7 +215,12 @@ def fit_folder(data_dir, options: FitOptions = FitOptions()) -> FitResult:
         if len(pts) >= 3:
             masking_by_p[p] = fit_masking(pts["mask_norm"], pts["log10_threshold_norm"], pts["se"])
 
-    gamma, lapse = _rates(folder)
+    try:
+        gamma, lapse = _rates(folder)
+    except LogError:
+        if not options.fit_rates:
+            raise
+        gamma, lapse = 0.02, 0.01  # only the starting values of the fitted rates
     slope = None
     slope_info = {}
     got = _slope_data(folder, with_staircases=True)
@@ -222,13 +243,31 @@ def fit_folder(data_dir, options: FitOptions = FitOptions()) -> FitResult:
         masking=masking.masking if masking else Masking(),
         psychometric=Psychometric(slope_info["beta"]) if slope else Psychometric(),
     )
-    result = FitResult(model=model, csf=csf, csf_by_participant=csf_by_p, masking=masking,
-                       masking_by_participant=masking_by_p, slope=slope, slope_info=slope_info,
-                       thresholds=thresholds, csf_points=cpts, masking_points=own, folder=folder)
-    if options.n_boot:
-        boot = bootstrap(thresholds, model, n_boot=options.n_boot, seed=options.seed)
-        result = FitResult(**{**result.__dict__, "bootstrap": boot})
-    return result
+    # What the data did not determine: a section not fitted keeps the paper's values, and a
+    # parameter fitted onto its search bound is not pinned down; both are reported.
+    warnings = []
+    if masking is None:
+        warnings.append("masking not fitted (no masking data): [masking] holds the paper's values")
+    if slope is None:
+        warnings.append("slope not fitted (no trials): [psychometric] holds the paper's value")
+    if csf.at_bound:
+        warnings.append(f"CSF parameters {', '.join(csf.at_bound)} ended on their search bound (not determined by the data)")
+    if masking is not None and masking.at_bound:
+        warnings.append(f"masking parameters {', '.join(masking.at_bound)} ended on their search bound")
+    if slope is not None and slope.at_bound:
+        warnings.append(f"the slope ended on its search bound (beta = {slope.beta:.3g})")
+    incomplete = [str(log.tsv) for log in folder.logs if not log.completed]
+    if incomplete:
+        warnings.append(f"{len(incomplete)} session(s) not completed are included (their logged trials are valid): "
+                        + ", ".join(Path(p).name for p in incomplete))
+    slope_info["fitted"] = slope is not None
+    boot = bootstrap(thresholds, model, n_boot=options.n_boot, seed=options.seed) if options.n_boot else {}
+    if boot and boot["n_failed"]:
+        warnings.append(f"{boot['n_failed']} of {options.n_boot} bootstrap replicates could not be fitted; "
+                        "the intervals rest on the others")
+    return FitResult(model=model, csf=csf, csf_by_participant=csf_by_p, masking=masking,
+                     masking_by_participant=masking_by_p, slope=slope, slope_info=slope_info, thresholds=thresholds,
+                     csf_points=cpts, masking_points=own, bootstrap=boot, folder=folder, warnings=tuple(warnings))
 
 
 # ----------------------------------------------------------------------------- bootstrap
@@ -248,6 +287,7 @@ def bootstrap(thresholds: pd.DataFrame, model: PerceptualModel, *, n_boot: int, 
     params = {n: [] for n in names}
     csf_curves, masking_curves = [], []
     by_session = {key: rows for key, rows in thresholds.groupby(["participant", "session"])}
+    failed = 0
     for _ in range(n_boot):
         draw = {p: list(rng.choice(s, size=len(s), replace=True)) for p, s in sessions.items()}
         parts = []
@@ -260,6 +300,7 @@ def bootstrap(thresholds: pd.DataFrame, model: PerceptualModel, *, n_boot: int, 
         try:
             _, csf, _, masking = _fit_pooled(t, start=model)
         except (ValueError, LogError):
+            failed += 1
             continue
         params["csf.a"].append(csf.csf.a)
         params["csf.f0"].append(csf.csf.f0)
@@ -281,6 +322,7 @@ def bootstrap(thresholds: pd.DataFrame, model: PerceptualModel, *, n_boot: int, 
 
     return {
         "n": n_boot,
+        "n_failed": failed,
         "seed": seed,
         "params": params,
         "csf_band": band(csf_curves),

@@ -153,6 +153,12 @@ def read_log(tsv) -> SessionLog:
     trials = raw.copy()
     for column, kind in columns.items():
         trials[column] = _convert(raw[column], kind, tsv, column) if len(raw) else pd.Series(dtype=object)
+    # A session that ended (completed or aborted) says how many rows it logged: fewer means a
+    # truncated file, more an edited one.  A session still "running" crashed: its rows are valid.
+    logged = sidecar.get("n_trials_logged")
+    if sidecar.get("state") in ("completed", "aborted") and isinstance(logged, int) and logged != len(trials):
+        raise LogError(f"{tsv}: {len(trials)} trial rows, but its sidecar ({sidecar.get('state')}) says {logged} were "
+                       "logged: the file was truncated or edited")
     if task != "validation" and len(trials):
         if (trials["contrast_achieved"] <= 0).any():
             row = int(np.flatnonzero((trials["contrast_achieved"] <= 0).to_numpy())[0])

@@ -37,6 +37,7 @@ class MaskingFit:
     log10_threshold_norm: np.ndarray
     se: np.ndarray
     rms_residual: float
+    at_bound: tuple = ()  # parameters (gain, s, b) whose fit ended on the search box
 
 
 def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K2,
@@ -66,9 +67,10 @@ def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K
     g, s, b = np.exp(best.x)
     masking = Masking(k1=g / k2**s, k2=k2, s=s, b=b)
     resid = np.log10(masking(c)) - y
+    at_bound = tuple(name for name, active in zip(("gain", "s", "b"), best.active_mask) if active != 0)
     return MaskingFit(masking=masking, gain=float(g), mask_norm=c, log10_threshold_norm=y,
                       se=np.asarray(se if se is not None else np.full_like(y, np.nan), float),
-                      rms_residual=float(np.sqrt(np.mean(resid**2))))
+                      rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound)
 
 
 def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:

@@ -43,6 +43,8 @@ class SlopeFit:
         log10 thresholds of the groups at the fitted β.
     log_likelihood : float
     n_trials, n_groups : int
+    at_bound : bool
+        True when the slope is at the end of its search range :data:`BETA_BOUNDS` (not determined).
     """
 
     beta: float
@@ -53,6 +55,7 @@ class SlopeFit:
     log_likelihood: float
     n_trials: int
     n_groups: int
+    at_bound: bool = False
 
 
 def _p_yes(x, t, beta, gamma, lapse):
@@ -142,8 +145,9 @@ def fit_slope(log10_contrast, response, groups, *, gamma: float, lapse: float, f
     lo_b, hi_b = np.log(BETA_BOUNDS[0]), np.log(BETA_BOUNDS[1])
     ci_lo = float(np.exp(brentq(drop, lo_b, log_beta))) if drop(lo_b) < 0 else BETA_BOUNDS[0]
     ci_hi = float(np.exp(brentq(drop, log_beta, hi_b))) if drop(hi_b) < 0 else BETA_BOUNDS[1]
+    at_bound = bool(beta <= BETA_BOUNDS[0] * 1.01 or beta >= BETA_BOUNDS[1] / 1.01)
     return SlopeFit(beta=beta, beta_ci=(ci_lo, ci_hi), gamma=float(gamma), lapse=float(lapse), thresholds=thresholds,
-                    log_likelihood=ll, n_trials=int(x.size), n_groups=n_groups)
+                    log_likelihood=ll, n_trials=int(x.size), n_groups=n_groups, at_bound=at_bound)
 
 
 # ----------------------------------------------------------------------------- bias of the ML slope

@@ -215,3 +215,36 @@ def test_fit_folder_uses_only_non_dummy_conditions(tmp_path):
     res = fit_folder(tmp_path, FitOptions(n_boot=0, n_slope_sim=0))
     assert len(res.csf.frequency_cpd) == 8  # the dummy 2-cpd staircase is not a point of the fit
     assert res.thresholds["dummy"].sum() == 1
+
+
+def test_what_the_data_do_not_determine_is_reported(tmp_path):
+    # CSF sessions only: [masking] keeps the paper's values, and says so (stderr and provenance).
+    write_session(tmp_path / "d", "a", 1, "csf", PerceptualModel(), np.random.default_rng(0))
+    res = fit_folder(tmp_path / "d", FitOptions(n_boot=0, n_slope_sim=0))
+    assert res.masking is None and any("masking not fitted" in w for w in res.warnings)
+    cli = jndlab("fit", tmp_path / "d", "-o", tmp_path / "p.toml", "--bootstrap", "0", "--slope-simulations", "0")
+    assert cli.returncode == 0 and "warning: masking not fitted" in cli.stderr and "not fitted" in cli.stdout
+    prov = tomllib.loads((tmp_path / "p.toml").read_text())["provenance"]
+    assert prov["masking_fitted"] is False and prov["slope_fitted"] is True
+
+
+def test_a_truncated_completed_log_is_refused(panel, tmp_path):
+    root = _copy_panel(panel, tmp_path / "d")
+    tsv = sorted(root.glob("sub-p03/ses-1/*task-csf_beh.tsv"))[0]
+    side = tsv.with_suffix(".json")
+    meta = json.loads(side.read_text())
+    meta.update(state="completed", n_trials_logged=180)
+    side.write_text(json.dumps(meta))
+    read_log(tsv)  # consistent: fine
+    tsv.write_text("\n".join(tsv.read_text().splitlines()[:50]) + "\n")
+    with pytest.raises(LogError, match=r"49 trial rows, but its sidecar \(completed\) says 180"):
+        read_log(tsv)
+
+
+def test_fit_checks_every_output_before_writing_any(panel, tmp_path):
+    (tmp_path / "plots").mkdir()
+    (tmp_path / "plots" / "fig7_masking.pdf").write_bytes(b"old")
+    res = jndlab("fit", panel, "-o", tmp_path / "p.toml", "--plots", tmp_path / "plots", "--bootstrap", "0",
+                 "--slope-simulations", "0")
+    assert res.returncode == 2 and "fig7_masking.pdf: already exists" in res.stderr
+    assert not (tmp_path / "p.toml").exists() and (tmp_path / "plots" / "fig7_masking.pdf").read_bytes() == b"old"

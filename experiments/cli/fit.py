@@ -32,14 +32,28 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+FIGURES = ("fig5_csf", "fig7_masking", "psychometric")
+
+
+def figure_paths(folder: Path, names) -> list[Path]:
+    return [folder / f"{name}.{fmt}" for name in names for fmt in ("png", "pdf")]
+
+
+def check_new(paths, *, overwrite: bool) -> None:
+    """Refuse before anything is written if any target exists (without ``overwrite``)."""
+    if overwrite:
+        return
+    for p in paths:
+        if Path(p).exists():
+            raise ValueError(f"{p}: already exists (pass --overwrite to replace it)")
+
+
 def save_figures(figures: dict, folder: Path, *, overwrite: bool) -> list[Path]:
     from ..outputs import atomic_write_bytes
 
-    folder.mkdir(parents=True, exist_ok=True)
     targets = [(name, fmt, folder / f"{name}.{fmt}") for name in figures for fmt in ("png", "pdf")]
-    existing = [t for _, _, t in targets if t.exists()]
-    if existing and not overwrite:
-        raise ValueError(f"{existing[0]}: already exists (pass --overwrite to replace it)")
+    check_new([t for _, _, t in targets], overwrite=overwrite)
+    folder.mkdir(parents=True, exist_ok=True)
     written = []
     for name, fmt, target in targets:
         buf = io.BytesIO()
@@ -57,13 +71,14 @@ def run(args: argparse.Namespace) -> int:
     from .common import print_json
 
     out = Path(args.output)
-    if out.exists() and not args.overwrite:
-        raise ValueError(f"{out}: already exists (pass --overwrite to replace it)")
+    check_new([out] + (figure_paths(Path(args.plots), FIGURES) if args.plots else []), overwrite=args.overwrite)
     options = FitOptions(n_boot=args.bootstrap, n_slope_sim=args.slope_simulations, seed=args.seed,
                          fit_rates=args.fit_rates, skip_bad=args.skip_bad)
     result = fit_folder(args.data_dir, options)
     for path, why in result.folder.skipped:
         print(f"jndlab fit: skipped {why}", file=sys.stderr)
+    for warning in result.warnings:
+        print(f"jndlab fit: warning: {warning}", file=sys.stderr)
     written = [atomic_write_text(out, params_toml(result, data_dir=args.data_dir, options=options),
                                  overwrite=args.overwrite)]
     if args.plots:
@@ -75,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         m = result.model
         print(f"CSF (Eq. 6): a = {m.csf.a:.3f}, f0 = {m.csf.f0:.5f}, p = {m.csf.p:.3f} (peak {m.csf.peak_cpd():.2f} cpd)")
-        print(f"masking (Eq. 7): k1*k2^s = {m.masking.gain:.4f}, s = {m.masking.s:.3f}, b = {m.masking.b:.3f}")
+        if result.masking is not None:
+            print(f"masking (Eq. 7): k1*k2^s = {m.masking.gain:.4f}, s = {m.masking.s:.3f}, b = {m.masking.b:.3f}")
+        else:
+            print("masking (Eq. 7): not fitted (no masking data); params.toml keeps the paper's values")
         info = result.slope_info
         if info:
             ci = info.get("beta_ci95")
