@@ -12,6 +12,7 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import pandas as pd
@@ -19,7 +20,7 @@ import pandas as pd
 from jnd.errors import JndlabError
 
 #: Columns the analysis reads, by task, with the kind of value each must hold.
-YESNO_COLUMNS = {
+YESNO_COLUMNS = MappingProxyType({
     "trial": "int",
     "condition": "str",
     "dummy": "bool",
@@ -27,9 +28,9 @@ YESNO_COLUMNS = {
     "contrast_achieved": "float",
     "intensity_used": "float",
     "response": "bool",
-}
-MASKING_COLUMNS = {**YESNO_COLUMNS, "mask_contrast": "float"}
-RATING_COLUMNS = {
+})
+MASKING_COLUMNS = MappingProxyType({**YESNO_COLUMNS, "mask_contrast": "float"})
+RATING_COLUMNS = MappingProxyType({
     "trial": "int",
     "dummy": "bool",
     "reference": "str",
@@ -38,8 +39,8 @@ RATING_COLUMNS = {
     "direction": "str",
     "light": "str",
     "rating": "int",
-}
-TASK_COLUMNS = {"csf": YESNO_COLUMNS, "masking": MASKING_COLUMNS, "validation": RATING_COLUMNS}
+})
+TASK_COLUMNS = MappingProxyType({"csf": YESNO_COLUMNS, "masking": MASKING_COLUMNS, "validation": RATING_COLUMNS})
 
 _NAME = re.compile(r"^sub-(?P<sub>[A-Za-z0-9]+)_ses-(?P<ses>[A-Za-z0-9]+)_task-(?P<task>[A-Za-z0-9]+)_beh\.tsv$")
 

@@ -1,4 +1,4 @@
-"""``jndlab demo``: the whole pipeline on an embedded default, offscreen, in a few minutes.
+"""``jndlab demo``: the whole pipeline on an embedded default, offscreen, in about a minute and a half.
 
 1. a panel of simulated observers (the paper's model, false-alarm and lapse rates of the protocols)
    runs every session of ``protocols/csf.toml`` and ``protocols/masking.toml`` through the real

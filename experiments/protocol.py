@@ -899,7 +899,10 @@ _CLASSES = {"csf": CsfProtocol, "masking": MaskingProtocol, "validation": Rating
 # --------------------------------------------------------------------------- the TOML loader
 
 
-def _type_name(hint) -> str:
+_PLURALS = {bool: "booleans", int: "whole numbers", float: "numbers", str: "strings"}
+
+
+def _type_name(hint, *, plural: bool = False) -> str:
     origin = typing.get_origin(hint)
     if origin is Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(hint))
@@ -912,10 +915,12 @@ def _type_name(hint) -> str:
             inner = args[0]
             if dataclasses.is_dataclass(inner):
                 return "an array of tables"
-            return f"a list of {_type_name(inner)}s"
-        return f"a list of {len(args)} {_type_name(args[0])}s"
+            return f"a list of {_type_name(inner, plural=True)}"
+        return f"a list of {len(args)} {_type_name(args[0], plural=True)}"
     if dataclasses.is_dataclass(hint):
-        return "a table"
+        return "tables" if plural else "a table"
+    if plural:
+        return _PLURALS.get(hint, str(hint))
     return {bool: "true or false", int: "a whole number", float: "a number", str: "a string"}.get(hint, str(hint))
 
 

@@ -5,8 +5,10 @@ For every (reference, noise level, direction) of the list, the JND-modulated noi
 seen from the list's viewing distance), then the uniform and roughness noises of the same level
 are scaled so that the JND mesh has the largest MRMS (:func:`jnd.noise.match_mrms`).  Signs and
 directions come from one seed, the same for the three methods.  Each stimulus is written where
-the list says; a file that already exists is kept as it is (never regenerated or replaced), and
-its MRMS is measured.  The list is written out again with its ``mrms`` column filled in.
+the list says.  A group whose files all exist is kept as it is (never regenerated or replaced) and
+its MRMS measured; a group with only some of its files is refused, since its matched noises would
+then be matched to another run's JND noise.  The list is written out again with its ``mrms``
+column filled in.
 """
 
 from __future__ import annotations
@@ -77,13 +79,22 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
         reference = MrmsReference(mesh, n_samples=n_samples, seed=0)
         for level, direction in sorted({(e.noise_level, e.direction) for e in group}):
             todo = [e for e in group if (e.noise_level, e.direction) == (level, direction)]
+            exist = [Path(e.stimulus_path).exists() for e in todo]
+            if all(exist):  # a finished group: keep its meshes, measure them
+                for e in todo:
+                    built[e.stimulus] = BuiltStimulus(e.stimulus, False,
+                                                      reference.mrms(load_mesh(e.stimulus_path)).mrms, None)
+                continue
+            if any(exist):
+                # The matched noises must be matched to *this* JND noise: never mix meshes of two runs.
+                have = next(e for e, x in zip(todo, exist) if x)
+                raise JndlabError(f"{list_path}: line {have.line}: {have.stimulus} exists but other stimuli of "
+                                  f"{Path(have.reference).name}, level {level:g}, {direction} do not; remove the "
+                                  "existing ones of that group (or make the missing ones with the same seed) and rerun")
             jnd_opts = NoiseOptions(method="jnd", level=level, direction=direction, seed=seed)
             jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
             for e in todo:
                 path = Path(e.stimulus_path)
-                if path.exists():
-                    built[e.stimulus] = BuiltStimulus(e.stimulus, False, reference.mrms(load_mesh(path)).mrms, None)
-                    continue
                 if e.noise_method == "jnd":
                     noise = jnd_noise
                 else:

@@ -46,7 +46,9 @@ returned); ``FLAG_JUMP`` the visibility jumps across the whole band ``th +- prec
 continuous there: both faces of a pair going dark at once; the bracket shrank below ``1e-10`` of its
 upper end without landing in the band) -- the *invisible* end of the bracket is returned, the
 largest displacement found still below the band, so that a JND is always a displacement that stays
-invisible; ``FLAG_NO_PAIRS`` the vertex affects no face pair (the bound is returned).
+invisible; ``FLAG_NO_PAIRS`` the vertex affects no face pair (the bound is returned);
+``FLAG_MAX_EVALS`` the search ran out of evaluations with its bracket still open (not seen on the
+test meshes; the invisible end is returned).
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ from . import perception
 FLAG_AT_BOUND = 1
 FLAG_JUMP = 2
 FLAG_NO_PAIRS = 4
+FLAG_MAX_EVALS = 8
 
 METHOD_BISECTION = 0
 METHOD_INTERPOLATING = 1
@@ -310,7 +313,9 @@ def _search_one(v, dirs, lights, quad, role, sign0, sens0, c0, floor0, t0, view,
             return upper, p_hi, FLAG_AT_BOUND, n_evals
         if abs(p_hi - th) <= precision:
             return upper, p_hi, 0, n_evals
-    return lo, _probability(x_lo, beta), FLAG_JUMP, n_evals
+    if x_hi >= 0.0 and hi - lo <= 1e-10 * hi:
+        return lo, _probability(x_lo, beta), FLAG_JUMP, n_evals
+    return lo, _probability(x_lo, beta), FLAG_MAX_EVALS, n_evals
 
 
 @numba.njit(parallel=True, cache=True)

@@ -33,20 +33,23 @@ deterministic so that results are reproducible (meshJND draws azimuths from an u
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
 from .display import Camera
 
 #: Camera-space directions of the named camera-relative lights.
-CAMERA_LIGHTS: dict[str, tuple[float, float, float]] = {
+CAMERA_LIGHTS: Mapping[str, tuple[float, float, float]] = MappingProxyType({
     "front": (0.0, 0.0, 1.0),
     "top-left": (-1.0 / np.sqrt(3.0), 1.0 / np.sqrt(3.0), 1.0 / np.sqrt(3.0)),
-}
+})
 
-#: Default number of lights in the light-independent mode.  ``tests/test_jnd_lights.py`` shows that
-#: doubling it changes the median JND by less than 2 %.
+#: Default number of lights in the light-independent mode.  ``tests/test_jnd_profile.py``
+#: (``test_doubling_the_default_light_count...``) shows that doubling it changes the median JND by
+#: less than 2 % (0.8 % on buste.off, 0.2 % on horse.ply).
 DEFAULT_N_LIGHTS = 64
 #: Band of polar angles, as fractions of ``alpha_bar``, that the independent lights cover.
 POLAR_BAND = (0.5, 0.85)
@@ -77,9 +80,11 @@ def parse_light(spec: str) -> str | np.ndarray:
     parts = spec.split(",")
     if len(parts) == 3:
         try:
-            return model_light([float(p) for p in parts])
+            values = [float(p) for p in parts]
         except ValueError:
-            pass
+            values = None
+        if values is not None:
+            return model_light(values)  # its own message for a zero or non-finite direction
     raise ValueError(f"light={spec!r}: expected front, top-left, independent or three numbers X,Y,Z")
 
 

@@ -222,6 +222,8 @@ class MatchResult:
     target : float
         ``ratio * jnd_mrms.mrms``, relative.
     iterations : int
+    converged : bool
+        Whether the MRMS reached ``target`` within the tolerance (otherwise the last try is returned).
     """
 
     noise: NoiseResult
@@ -230,6 +232,7 @@ class MatchResult:
     jnd_mrms: MrmsResult
     target: float
     iterations: int
+    converged: bool = True
 
 
 def match_mrms(
@@ -306,4 +309,6 @@ def match_mrms(
             beta = b1 * (target / m1) ** (1.0 / slope)
         else:
             beta = beta * target / result.mrms
-    return MatchResult(noise=noise, mrms=result, jnd_noise=jnd_noise, jnd_mrms=jnd_m, target=target, iterations=it)
+    converged = abs(result.mrms - target) <= tolerance * target
+    return MatchResult(noise=noise, mrms=result, jnd_noise=jnd_noise, jnd_mrms=jnd_m, target=target, iterations=it,
+                       converged=bool(converged))

@@ -95,7 +95,7 @@ class Masking:
             object.__setattr__(self, name, _check_positive("masking", name, getattr(self, name)))
 
     def __call__(self, c_norm) -> np.ndarray:
-        """Threshold elevation at CSF-normalised mask contrast ``c_norm`` (>= 1; 1 means no masking)."""
+        """Threshold elevation (>= 1; 1 means no masking) at CSF-normalised mask contrast ``c_norm`` (>= 0)."""
         return masking_formula(np.asarray(c_norm, dtype=np.float64), self.k1, self.k2, self.s, self.b)
 
     @property

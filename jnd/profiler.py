@@ -27,9 +27,9 @@ import numpy as np
 
 from . import kernel
 from .directions import DEFAULT_N_TANGENT, field_directions, random_directions, tangent_directions, vertex_frames
-from .display import Camera, Display
+from .display import DEFAULT_FOV_DEG, Camera, Display
 from .errors import JndlabError
-from .lighting import DEFAULT_N_LIGHTS, IndependentLights, resolve_light
+from .lighting import DEFAULT_N_LIGHTS, MIN_ALPHA_BAR, IndependentLights, resolve_light
 from .mesh import Mesh, load_mesh
 from .perception import PerceptualModel
 from .topology import Topology, build_topology
@@ -52,7 +52,7 @@ class ProfileResult:
     jnd : (n,) float64, model units
         Per input-file vertex; NaN for vertices no face references.
     flags : (n,) int64
-        :data:`jnd.kernel.FLAG_AT_BOUND`, ``FLAG_JUMP``, ``FLAG_NO_PAIRS`` bits; -1 where ``jnd`` is NaN.
+        :data:`jnd.kernel.FLAG_AT_BOUND`, ``FLAG_JUMP``, ``FLAG_NO_PAIRS``, ``FLAG_MAX_EVALS`` bits; -1 where ``jnd`` is NaN.
     visibility : (n,) float64
         Detection probability at the returned displacement (within ``precision`` of the threshold
         unless flagged).
@@ -80,6 +80,10 @@ class ProfileResult:
     def n_jumps(self) -> int:
         return int(np.sum((self.flags > 0) & ((self.flags & kernel.FLAG_JUMP) != 0)))
 
+    @property
+    def n_max_evals(self) -> int:
+        return int(np.sum((self.flags > 0) & ((self.flags & kernel.FLAG_MAX_EVALS) != 0)))
+
     def summary(self) -> dict:
         finite = self.jnd[np.isfinite(self.jnd)]
         return {
@@ -91,6 +95,7 @@ class ProfileResult:
             "jnd_max": float(finite.max()) if finite.size else None,
             "flagged_at_bound": self.n_at_bound,
             "flagged_jump": self.n_jumps,
+            "flagged_max_evaluations": self.n_max_evals,
             "mean_evaluations": float(self.evaluations[self.flags >= 0].mean()) if finite.size else 0.0,
             "topology": dict(self.topology.counts),
             "settings": self.settings,
@@ -130,7 +135,7 @@ class Profiler:
         *,
         display: Display | None = None,
         camera: Camera | None = None,
-        fov_deg: float = 60.0,
+        fov_deg: float = DEFAULT_FOV_DEG,
         camera_distance: float | None = None,
         model: PerceptualModel | None = None,
     ) -> None:
@@ -182,7 +187,7 @@ class Profiler:
 
     def _query_arrays(self, verts: np.ndarray):
         alpha = self.topology.alpha_bar[verts]
-        alpha = np.where(alpha < np.pi / 8, np.pi / 8, alpha)  # meshJND's fallback for sharp vertices
+        alpha = np.maximum(alpha, MIN_ALPHA_BAR)  # meshJND's fallback for sharp vertices
         return (np.ascontiguousarray(self._normals[verts]), np.ascontiguousarray(self._t1[verts]),
                 np.ascontiguousarray(self._t2[verts]), np.ascontiguousarray(alpha))
 

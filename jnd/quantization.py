@@ -152,7 +152,9 @@ def quantization_sweep(
         res = jnd_score(profiler, disp, light=light, n_lights=n_lights, upper_bound=upper_bound)
         scores.append(res.score)
         errors.append(float(np.linalg.norm(disp, axis=1).max()))
-    below = [b for b, s in zip(levels, scores) if s < 1.0]
+    # The optimal level: the lowest n from which S stays below 1 for every finer level swept (the
+    # same as the lowest with S < 1 when S falls monotonically, as it does on every test mesh).
+    below = [b for k, b in enumerate(levels) if all(s < 1.0 for s in scores[k:])]
     monotone = bool(np.all(np.diff(scores) < 0)) if len(scores) > 1 else True
     return QuantizationSweep(
         bits=tuple(levels),

@@ -11,10 +11,6 @@ perspective of :class:`jnd.display.Camera` (foreshortening included,
 :meth:`~jnd.display.Camera.length_px`), converted to cycles per degree by Eq. (4)
 (:meth:`~jnd.display.Display.cycles_per_degree`).  The *contrast of a face pair* is Eq. (2)
 (:func:`jnd.contrast.pair_contrast`).
-
-The small pair builder here only serves the generated stimulus meshes (regular, closed or with a
-clean boundary); the JND model's own topology (merging, degenerate faces, non-manifold edges) lives
-in ``jnd/``.
 """
 
 from __future__ import annotations

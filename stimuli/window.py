@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import warnings
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Callable, Literal
 
 import glfw
@@ -34,10 +36,10 @@ KeyAction = Literal["press", "release", "repeat"]
 
 _ACTIONS = {glfw.PRESS: "press", glfw.RELEASE: "release", glfw.REPEAT: "repeat"}
 #: glfw key codes to names: ``KEY_Y`` -> ``"y"``, ``KEY_ESCAPE`` -> ``"escape"``, ``KEY_LEFT`` -> ``"left"``.
-KEY_NAMES: dict[int, str] = {
+KEY_NAMES: Mapping[int, str] = MappingProxyType({
     getattr(glfw, name): name[4:].lower() for name in dir(glfw)
     if name.startswith("KEY_") and name not in ("KEY_LAST", "KEY_UNKNOWN") and isinstance(getattr(glfw, name), int)
-}
+})
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ def mesh_path(meshes_dir):
 @pytest.fixture(scope="session")
 def gl_context():
     """One headless OpenGL context for the whole session (EGL on Mesa llvmpipe; no X display needed)."""
-    moderngl = pytest.importorskip("moderngl")
+    import moderngl  # a dependency: missing is a failure, not a skip
     ctx = moderngl.create_standalone_context(backend="egl")
     yield ctx
     ctx.release()

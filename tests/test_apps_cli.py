@@ -78,6 +78,7 @@ def test_simplify_cli(mesh_path, tmp_path):
     proc = run("simplify", mesh_path("spot.obj"), "-o", out, "--lights", "8", "--json")
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
+    # 2930: the 'v' lines of spot.obj (tests/test_jnd_mesh.py::test_obj_with_texture_keeps_v_lines)
     assert s["stopped"] == "jnd" and s["vertices_after"] < s["vertices_before"] == 2930
     assert s["output_check"]["valid_manifold"] and s["seconds"] > 0
     assert load_mesh(tmp_path / "s.ply").n_vertices == s["vertices_after"]
@@ -87,6 +88,7 @@ def test_quantize_cli_table_and_plot(mesh_path, tmp_path):
     png = tmp_path / "q.png"
     proc = run("quantize", mesh_path("bimba.off"), "--bits", "9-12", "--plot", png)
     assert proc.returncode == 0, proc.stderr
+    # 11 bpc: the regression value of test_apps_quantization.py::test_bimba_sweep_is_monotone_with_an_optimal_level
     assert "optimal: 11 bpc" in proc.stdout and "<- optimal" in proc.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     s = json.loads(run("quantize", mesh_path("bimba.off"), "--bits", "10,11", "--json").stdout)

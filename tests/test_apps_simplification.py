@@ -194,7 +194,7 @@ def test_target_vertices_goes_past_the_jnd_stop(mesh_path):
 
 def test_bimba_acceptance_and_quadric_baseline(mesh_path):
     """Acceptance: bimba.off stops by itself, valid manifold, no flips; lower S than quadric simplification."""
-    fast_simplification = pytest.importorskip("fast_simplification")
+    import fast_simplification  # a declared test dependency: missing is a failure, not a skip
     mesh = load_mesh(mesh_path("bimba.off"))
     r = simplify(mesh)
     before, after = manifold_report(mesh), manifold_report(r.mesh)

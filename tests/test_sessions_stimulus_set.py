@@ -49,3 +49,16 @@ def test_stimulus_set_refuses_an_unknown_method(tmp_path, mesh_path):
     res = subprocess.run([sys.executable, "-m", "experiments.cli", "stimulus-set", tmp_path / "list.tsv", "-o",
                           tmp_path / "o.tsv"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "noise_method 'blur'" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_stimulus_set_refuses_a_partial_group(tmp_path, mesh_path):
+    ref = mesh_path("spot.obj")
+    rows = ["reference\tstimulus\tnoise_method\tnoise_level\tdirection"]
+    rows += [f"{ref}\tm/spot-{m}.ply\t{m}\t1\tnormal" for m in ("jnd", "uniform")]
+    (tmp_path / "list.tsv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "spot-jnd.ply").write_bytes(b"from another run")
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "stimulus-set", tmp_path / "list.tsv", "-o",
+                          tmp_path / "o.tsv"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "exists but other stimuli of spot.obj, level 1, normal do not" in res.stderr
+    assert (tmp_path / "m" / "spot-jnd.ply").read_bytes() == b"from another run" and not (tmp_path / "o.tsv").exists()

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from jnd.display import Display, LAB_VIEWING_DISTANCE_CM
-from jnd.mesh import Mesh
 from jnd.perception import CSF
 from stimuli import geometry as geo
 from stimuli.lab import (LAB_DISPLAY, PAPER_CSF_FREQUENCIES_CPD, half_viewport_px, paper_mask_contrasts,
@@ -76,28 +75,16 @@ def test_icosphere_rejects_bad_subdivisions():
         geo.icosphere(-1)
 
 
-def test_face_pairs_follow_the_jnd_topology_convention():
-    """Same pairs and roles as jnd.topology.build_topology (the JND model's own topology)."""
-    topology = pytest.importorskip("jnd.topology")
-    v, f = geo.icosphere(2)
+def test_face_pairs_of_a_closed_icosphere():
+    """Every edge of a closed, consistently wound mesh is one pair: E = 3F/2 (Euler), and each pair's
+    face A is (e0, e1, a), face B (e1, e0, b), in the winding of the mesh's faces."""
+    v, f = geo.icosphere(2)  # 320 faces -> 480 edges
     pairs, pair_faces = geo.face_pairs(f)
-    topo = topology.build_topology(Mesh(v, f, "icosphere"))
-    # Map merged indices back to ours (no duplicate positions here).
-    back = np.empty(topo.positions.shape[0], dtype=np.int64)
-    back[topo.file_to_merged] = np.arange(v.shape[0])
-    theirs = back[topo.pairs]
-
-    def canon(p):
-        a = (p[0], p[1], p[2])
-        b = (p[1], p[0], p[3])
-        return frozenset([a, b])
-
-    assert {canon(p) for p in pairs.tolist()} == {canon(p) for p in theirs.tolist()}
-    # Face A is (e0, e1, a) and face B is (e1, e0, b), as in the mesh's winding.
-    for (e0, e1, a, b), (fa, fb) in zip(pairs[:50], pair_faces[:50]):
-        assert set(f[fa]) == {e0, e1, a} and set(f[fb]) == {e0, e1, b}
-        ra = np.roll(f[fa], -list(f[fa]).index(e0))
-        assert list(ra) == [e0, e1, a]
+    assert len(pairs) == 3 * len(f) // 2 == 480
+    assert len({frozenset(p[:2]) for p in pairs.tolist()}) == 480  # each edge once
+    for (e0, e1, a, b), (fa, fb) in zip(pairs, pair_faces):
+        assert list(np.roll(f[fa], -list(f[fa]).index(e0))) == [e0, e1, a]
+        assert list(np.roll(f[fb], -list(f[fb]).index(e1))) == [e1, e0, b]
 
 
 def test_pair_contrast_matches_eq3_and_frequency_matches_viewing():

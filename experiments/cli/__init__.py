@@ -22,13 +22,21 @@ from jnd.errors import JndlabError
 COMMANDS: tuple[str, ...] = ("profile", "render", "run", "fit", "ratings", "noise", "mrms", "simplify", "quantize", "stimulus-set", "demo")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``jndlab <command>: error: ...``), exit status 2,
+    like every other user error of the command line (argparse would print the whole usage first)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="jndlab",
         description="Just-noticeable vertex displacement on flat-shaded meshes: "
         "stimuli, lab sessions, fits, per-vertex JND and its applications.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for name in COMMANDS:
         importlib.import_module(f"experiments.cli.{name.replace('-', '_')}").register(sub)
     return parser

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from .common import add_model_args, add_viewing_args
@@ -110,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
             mr = match_mrms(mesh, method, jnd_options=jnd_opts, ratio=args.mrms_ratio, profiler=profiler,
                             jnd_noise=jnd_noise, reference=reference)
             results[method] = (mr.noise, mr.mrms)
+            if not mr.converged:
+                print(f"jndlab noise: warning: {method} noise reached MRMS {mr.mrms.mrms:.4g}, not the target "
+                      f"{mr.target:.4g}, in {mr.iterations} iterations", file=sys.stderr)
         for method, (nz, mm) in results.items():
             table[method] = {"beta": nz.options.level, "mrms": mm.mrms, "mrms_stderr": mm.stderr}
         noise, mrms_result = results[args.method]

@@ -94,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"JND (model units): min {s['jnd_min']:.4g}, median {s['jnd_median']:.4g}, max {s['jnd_max']:.4g}")
         if s["flagged_at_bound"]:
             print(f"{s['flagged_at_bound']} vertices invisible up to the bound {result.settings['upper_bound']:.4g} (flagged)")
+        if s["flagged_max_evaluations"]:
+            print(f"{s['flagged_max_evaluations']} vertices where the search ran out of evaluations (flagged)")
         if s["flagged_jump"]:
             print(f"{s['flagged_jump']} vertices where the visibility jumps across the threshold: the largest "
                   "invisible displacement is given (flagged)")
