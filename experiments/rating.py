@@ -361,8 +361,8 @@ def _check_rows(rows, schedule, entries, source) -> None:
 
 def run_rating(ctx) -> tuple[str, int, int, int]:
     """Run or resume a rating session; returns ``(state, n_logged, n_planned, n_run)``."""
-    from .session import add_event, base_sidecar, transfer_of
-    from .yesno import _Hooks, _finish
+    from .session import add_event, base_sidecar, end_session, fail_session, transfer_of
+    from .yesno import _Hooks
 
     p = ctx.protocol
     files = ctx.files
@@ -472,24 +472,8 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
         if state != "aborted":
             state = "completed"
     except BaseException as exc:
-        try:
-            if written and isinstance(exc, KeyboardInterrupt):
-                _finish(sidecar, files.json, "aborted", n_logged, interrupted=True)
-            elif written:
-                add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
-                          trials_logged=n_logged)
-                sidecar["n_trials_logged"] = n_logged
-                write_sidecar(files.json, sidecar)
-        finally:
-            presenter.close()
-            presenter = None
+        fail_session(exc, presenter, sidecar=sidecar, path=files.json, n_logged=n_logged, written=written)
         raise
-    try:
-        _finish(sidecar, files.json, state, n_logged)
-        ctx.progress("abort" if state == "aborted" else "end", {"trials_logged": n_logged, "n_trials": len(schedule)})
-        if presenter is not None:
-            presenter.end(state)
-    finally:
-        if presenter is not None:
-            presenter.close()
+    end_session(ctx, presenter, sidecar=sidecar, path=files.json, state=state, n_logged=n_logged,
+                n_planned=len(schedule))
     return state, n_logged, len(schedule), n_run

@@ -48,7 +48,7 @@ from jnd.perception import PerceptualModel
 
 from .design import randomisation_key
 from .ids import check_participant, check_session, log_stem, session_dir
-from .logs import LogError, iso_utc, read_sidecar, utc_now
+from .logs import LogError, iso_utc, read_sidecar, utc_now, write_sidecar
 from .observers import HumanObserver, SimulatedObserver, SimulatedRater
 from .protocol import CsfProtocol, MaskingProtocol, ProtocolError, RatingProtocol, load_protocol
 
@@ -254,6 +254,43 @@ def check_resumable(ctx: SessionContext, sidecar: dict) -> None:
 
 def add_event(sidecar: dict, event: str, **info) -> None:
     sidecar.setdefault("history", []).append({"event": event, "utc": iso_utc(utc_now()), **info})
+
+
+def finish_sidecar(sidecar: dict, path, state: str, n_logged: int, *, interrupted: bool = False) -> None:
+    """Record how a session ended (completed, aborted, interrupted) and rewrite its sidecar."""
+    sidecar["state"] = state
+    sidecar["completed"] = state == "completed"
+    sidecar["n_trials_logged"] = n_logged
+    if state == "completed":
+        sidecar["end_utc"] = iso_utc(utc_now())
+    add_event(sidecar, "end" if state == "completed" else ("interrupted" if interrupted else "abort"),
+              trials_logged=n_logged)
+    write_sidecar(path, sidecar)
+
+
+def fail_session(exc: BaseException, presenter, *, sidecar: dict, path, n_logged: int, written: bool) -> None:
+    """After an exception in a session's trial loop: Ctrl-C leaves an aborted, resumable session; any
+    other error is recorded in the sidecar's history.  The presenter (window, renderer) is closed."""
+    try:
+        if written and isinstance(exc, KeyboardInterrupt):
+            finish_sidecar(sidecar, path, "aborted", n_logged, interrupted=True)
+        elif written:
+            add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
+                      trials_logged=n_logged)
+            sidecar["n_trials_logged"] = n_logged
+            write_sidecar(path, sidecar)
+    finally:
+        presenter.close()
+
+
+def end_session(ctx, presenter, *, sidecar: dict, path, state: str, n_logged: int, n_planned: int) -> None:
+    """A session loop that ended normally (completed or aborted): sidecar, progress event, end screen."""
+    try:
+        finish_sidecar(sidecar, path, state, n_logged)
+        ctx.progress("abort" if state == "aborted" else "end", {"trials_logged": n_logged, "n_trials": n_planned})
+        presenter.end(state)
+    finally:
+        presenter.close()
 
 
 def _observer_of(protocol, observer, model: PerceptualModel, params_file: str | None):

@@ -528,7 +528,7 @@ def _row(k, plan, x_cmd, c_cmd, dc, used, clamped, q, stim, answer) -> dict:
 def run_yesno(ctx) -> tuple[str, int, int, int]:
     """Run or resume a Yes/No session (see :mod:`experiments.session`); returns ``(state, n_logged, n_planned, n_run)``."""
     from .csf_threshold import model_csf_threshold, participant_csf_threshold
-    from .session import add_event, base_sidecar, transfer_of
+    from .session import add_event, base_sidecar, end_session, fail_session, transfer_of
 
     p = ctx.protocol
     files = ctx.files
@@ -656,40 +656,11 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
         if state != "aborted":
             state = "completed"
     except BaseException as exc:
-        try:
-            if written and isinstance(exc, KeyboardInterrupt):
-                _finish(sidecar, files.json, "aborted", n_logged, interrupted=True)
-            elif written:
-                add_event(sidecar, "error", message=str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
-                          trials_logged=n_logged)
-                sidecar["n_trials_logged"] = n_logged
-                write_sidecar(files.json, sidecar)
-        finally:
-            presenter.close()
-            presenter = None
+        fail_session(exc, presenter, sidecar=sidecar, path=files.json, n_logged=n_logged, written=written)
         raise
-    try:
-        _finish(sidecar, files.json, state, n_logged)
-        ctx.progress("abort" if state == "aborted" else "end", {"trials_logged": n_logged, "n_trials": len(schedule)})
-        if presenter is not None:
-            presenter.end(state)
-    finally:
-        if presenter is not None:
-            presenter.close()
+    end_session(ctx, presenter, sidecar=sidecar, path=files.json, state=state, n_logged=n_logged,
+                n_planned=len(schedule))
     return state, n_logged, len(schedule), n_run
-
-
-def _finish(sidecar: dict, path, state: str, n_logged: int, *, interrupted: bool = False) -> None:
-    from .session import add_event
-
-    sidecar["state"] = state
-    sidecar["completed"] = state == "completed"
-    sidecar["n_trials_logged"] = n_logged
-    if state == "completed":
-        sidecar["end_utc"] = iso_utc(utc_now())
-    add_event(sidecar, "end" if state == "completed" else ("interrupted" if interrupted else "abort"),
-              trials_logged=n_logged)
-    write_sidecar(path, sidecar)
 
 
 def _stimulus_dict(p) -> dict:
