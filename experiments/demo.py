@@ -164,7 +164,7 @@ def run_demo(output, *, participants: int = 5, sessions: int = 4, bootstrap: int
     timings["profile"] = time.perf_counter() - t
 
     t = stage(4, "jndlab render: JND heat map (like the paper's Fig. 11)")
-    from .cli.render import read_vertex_property
+    from jnd.mesh import read_vertex_property
 
     jnd_values = read_vertex_property(out / "profile" / "demo_jnd.ply", "jnd")
     lo, hi = np.nanpercentile(jnd_values, [2, 98])

@@ -222,69 +222,105 @@ def _ply_has_tristrips(data: bytes) -> bool:
     return end >= 0 and re.search(rb"^element\s+tristrips\b", data[:end], re.M) is not None
 
 
-def _read_ply_tristrips(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a PLY whose faces are triangle strips (``-1`` separates strips) into triangles."""
-    header, body_start = _ply_header(data, path)
-    fmt = next((h.split()[1] for h in header if h.startswith("format")), None)
+def read_ply_elements(data: bytes, path) -> dict[str, dict[str, object]]:
+    """Every element of a PLY file: ``{element: {property: values}}``.
+
+    Scalar properties come back as ``(count,)`` arrays, list properties as lists of arrays.  ASCII
+    and both binary byte orders are read; elements with only scalar properties (vertices, as every
+    common writer stores them) are read in one vectorised step.
+    """
+    path = Path(path)
+    header, pos = _ply_header(data, path)
+    fmt = next((h.split()[1] for h in header if h.startswith("format") and len(h.split()) > 1), None)
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise MeshError(f"{path}: unknown PLY format {fmt!r}")
     elements: list[tuple[str, int, list[list[str]]]] = []
     for h in header:
         w = h.split()
-        if w[:1] == ["element"]:
+        if w[:1] == ["element"] and len(w) == 3:
             elements.append((w[1], int(w[2]), []))
         elif w[:1] == ["property"] and elements:
             elements[-1][2].append(w[1:])
-    vertices = None
-    strips = None
-    if fmt == "ascii":
-        words = data[body_start:].decode("ascii", errors="replace").split()
-        pos = 0
-        for name, count, props in elements:
-            rows = []
-            for _ in range(count):
-                row = []
-                for prop in props:
-                    if prop[0] == "list":
-                        k = int(words[pos])
-                        row.append([float(x) for x in words[pos + 1:pos + 1 + k]])
-                        pos += 1 + k
-                    else:
-                        row.append(float(words[pos]))
-                        pos += 1
-                rows.append(row)
-            if name == "vertex":
-                idx = [i for i, p in enumerate(props) if p[-1] in ("x", "y", "z")]
-                vertices = np.array([[r[i] for i in idx] for r in rows], dtype=np.float64)
-            elif name == "tristrips":
-                strips = np.array([x for r in rows for x in (r[0] + [-1])], dtype=np.int64)
-    else:
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        pos = body_start
-        for name, count, props in elements:
-            if any(p[0] == "list" for p in props):
-                if len(props) != 1:
-                    raise MeshError(f"{path}: PLY element {name!r} mixes list and scalar properties")
-                _, count_t, item_t, _ = props[0]
-                ct = np.dtype(endian + _PLY_TYPES[count_t])
-                it = np.dtype(endian + _PLY_TYPES[item_t])
-                items = []
+    for _, _, props in elements:
+        for p in props:
+            types = p[1:3] if p[0] == "list" else p[:1]
+            if len(p) < (4 if p[0] == "list" else 2) or any(t not in _PLY_TYPES for t in types):
+                raise MeshError(f"{path}: unsupported PLY property {' '.join(p)!r}")
+    out: dict[str, dict[str, object]] = {}
+    try:
+        if fmt == "ascii":
+            words = data[pos:].decode("ascii", errors="replace").split()
+            k = 0
+            for name, count, props in elements:
+                cols: dict[str, list] = {p[-1]: [] for p in props}
                 for _ in range(count):
-                    k = int(np.frombuffer(data, ct, 1, pos)[0])
-                    pos += ct.itemsize
-                    items.append(np.frombuffer(data, it, k, pos))
-                    pos += k * it.itemsize
-                if name == "tristrips":
-                    strips = np.concatenate([np.append(s.astype(np.int64), -1) for s in items]) if items else np.zeros(0, np.int64)
-            else:
-                dt = np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in props])
-                arr = np.frombuffer(data, dt, count, pos)
-                pos += count * dt.itemsize
-                if name == "vertex":
-                    vertices = np.stack([arr["x"], arr["y"], arr["z"]], axis=1).astype(np.float64)
-    if vertices is None or strips is None:
-        raise MeshError(f"{path}: PLY triangle-strip file without a vertex or tristrips element")
-    return vertices, _strips_to_triangles(strips)
+                    for p in props:
+                        if p[0] == "list":
+                            n = int(words[k])
+                            cols[p[-1]].append(np.array(words[k + 1:k + 1 + n], dtype=_PLY_TYPES[p[2]]))
+                            k += 1 + n
+                        else:
+                            cols[p[-1]].append(words[k])
+                            k += 1
+                out[name] = {p[-1]: (cols[p[-1]] if p[0] == "list" else np.array(cols[p[-1]], dtype=_PLY_TYPES[p[0]]))
+                             for p in props}
+        else:
+            endian = "<" if fmt == "binary_little_endian" else ">"
+            for name, count, props in elements:
+                if not any(p[0] == "list" for p in props):
+                    dt = np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in props])
+                    arr = np.frombuffer(data, dt, count, pos)
+                    pos += count * dt.itemsize
+                    out[name] = {p[-1]: arr[p[-1]].copy() for p in props}
+                    continue
+                cols = {p[-1]: [] for p in props}
+                for _ in range(count):
+                    for p in props:
+                        if p[0] == "list":
+                            ct, it = np.dtype(endian + _PLY_TYPES[p[1]]), np.dtype(endian + _PLY_TYPES[p[2]])
+                            n = int(np.frombuffer(data, ct, 1, pos)[0])
+                            pos += ct.itemsize
+                            cols[p[-1]].append(np.frombuffer(data, it, n, pos))
+                            pos += n * it.itemsize
+                        else:
+                            t = np.dtype(endian + _PLY_TYPES[p[0]])
+                            cols[p[-1]].append(np.frombuffer(data, t, 1, pos)[0])
+                            pos += t.itemsize
+                out[name] = {p[-1]: (cols[p[-1]] if p[0] == "list" else np.array(cols[p[-1]])) for p in props}
+    except (IndexError, ValueError):
+        raise MeshError(f"{path}: PLY data shorter than its header says (truncated or malformed)") from None
+    return out
+
+
+def read_vertex_property(path, name: str) -> np.ndarray:
+    """One per-vertex scalar property of a PLY file (e.g. ``jnd`` written by ``jndlab profile``), ``(n,)`` float64."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MeshError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    elements = read_ply_elements(data, path)
+    vertex = elements.get("vertex")
+    if vertex is None:
+        raise MeshError(f"{path}: no vertex element")
+    if name not in vertex or isinstance(vertex[name], list):
+        available = ", ".join(n for n, v in vertex.items() if n not in ("x", "y", "z") and not isinstance(v, list))
+        raise MeshError(f"{path}: no vertex property {name!r} (vertex properties besides x, y, z: {available or 'none'})")
+    return np.asarray(vertex[name], dtype=np.float64)
+
+
+def _read_ply_tristrips(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a PLY whose faces are triangle strips (``-1`` separates strips) into triangles."""
+    elements = read_ply_elements(data, path)
+    vertex, strips = elements.get("vertex"), elements.get("tristrips")
+    if vertex is None or strips is None or not all(k in vertex for k in "xyz"):
+        raise MeshError(f"{path}: PLY triangle-strip file without a vertex (x, y, z) or tristrips element")
+    lists = next((v for v in strips.values() if isinstance(v, list)), None)
+    if lists is None:
+        raise MeshError(f"{path}: the tristrips element has no list of vertex indices")
+    flat = np.concatenate([np.append(np.asarray(s, dtype=np.int64), -1) for s in lists]) if lists else np.zeros(0, np.int64)
+    vertices = np.stack([vertex["x"], vertex["y"], vertex["z"]], axis=1).astype(np.float64)
+    return vertices, _strips_to_triangles(flat)
 
 
 def _strips_to_triangles(strips: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from experiments.cli.render import read_vertex_property
+from jnd.mesh import read_vertex_property
 from jnd.mesh import load_mesh
 from jnd.params import load_params
 from jnd.perception import PerceptualModel

@@ -9,7 +9,8 @@ import pytest
 from PIL import Image
 
 from experiments.cli import main
-from experiments.cli.render import COLOURBAR_PX, read_vertex_property
+from experiments.cli.render import COLOURBAR_PX
+from jnd.mesh import read_vertex_property
 from experiments.outputs import write_values
 from jnd.mesh import load_mesh
 from stimuli import geometry as geo

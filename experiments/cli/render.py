@@ -68,85 +68,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-# --------------------------------------------------------------------------- PLY vertex properties
-
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
-
-
-def read_vertex_property(path, name: str):
-    """One per-vertex scalar property of a PLY file (ASCII or binary), as ``(n,)`` float64.
-
-    The ``vertex`` element must come first or follow elements without list properties (as every
-    common writer does, ``jndlab profile`` included).
-
-    Raises
-    ------
-    JndlabError
-        One line naming the file and what is wrong (missing property, unsupported layout...).
-    """
-    import numpy as np
-
-    from jnd.errors import JndlabError
-
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise JndlabError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise JndlabError(f"{path}: not a PLY file (missing 'ply' magic or 'end_header')")
-    nl = data.find(b"\n", end)
-    body = nl + 1 if nl >= 0 else len(data)
-    header = [h.strip() for h in data[:end].decode("ascii", errors="replace").splitlines()]
-    fmt = next((h.split()[1] for h in header if h.startswith("format") and len(h.split()) > 1), None)
-    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise JndlabError(f"{path}: unknown PLY format {fmt!r}")
-    elements: list[tuple[str, int, list[list[str]]]] = []
-    for h in header:
-        w = h.split()
-        if w[:1] == ["element"] and len(w) == 3:
-            elements.append((w[1], int(w[2]), []))
-        elif w[:1] == ["property"] and elements:
-            elements[-1][2].append(w[1:])
-    names = [e[0] for e in elements]
-    if "vertex" not in names:
-        raise JndlabError(f"{path}: no vertex element")
-    vi = names.index("vertex")
-    _, n_vertices, props = elements[vi]
-    prop_names = [p[-1] for p in props]
-    if name not in prop_names:
-        available = ", ".join(n for n in prop_names if n not in ("x", "y", "z")) or "none"
-        raise JndlabError(f"{path}: no vertex property {name!r} (vertex properties besides x, y, z: {available})")
-    if any(p[0] == "list" for p in props):
-        raise JndlabError(f"{path}: vertex element with list properties is not supported")
-    before = elements[:vi]
-    if any(p[0] == "list" for _, _, ps in before for p in ps):
-        raise JndlabError(f"{path}: elements with lists before the vertex element are not supported")
-    try:
-        if fmt == "ascii":
-            lines = data[body:].decode("ascii", errors="replace").splitlines()
-            skip = sum(c for _, c, _ in before)
-            rows = [ln.split() for ln in lines[skip:skip + n_vertices]]
-            col = prop_names.index(name)
-            values = np.array([float(r[col]) for r in rows], dtype=np.float64)
-            if values.shape[0] != n_vertices:
-                raise ValueError
-        else:
-            endian = "<" if fmt == "binary_little_endian" else ">"
-            offset = body + sum(c * np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in ps]).itemsize
-                                for _, c, ps in before)
-            dt = np.dtype([(p[-1], endian + _PLY_TYPES[p[0]]) for p in props])
-            values = np.frombuffer(data, dtype=dt, count=n_vertices, offset=offset)[name].astype(np.float64)
-    except (ValueError, IndexError, KeyError):
-        raise JndlabError(f"{path}: malformed PLY vertex data (expected {n_vertices} vertices)") from None
-    return values
-
-
 # --------------------------------------------------------------------------- the command
 
 
@@ -217,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     from jnd.display import DEFAULT_FOV_DEG, Camera
     from jnd.errors import JndlabError
     from jnd.lighting import resolve_light
-    from jnd.mesh import load_mesh
+    from jnd.mesh import load_mesh, read_vertex_property
 
     from ..outputs import atomic_write_bytes
     from .common import print_json
