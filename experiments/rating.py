@@ -325,20 +325,6 @@ class WindowRatingPresenter(WindowSession):
                 return None
             self._blank()
 
-    def end(self, state: str) -> None:
-        if state == "completed":
-            self._text(self.protocol.instructions.end_text)
-            deadline = time.monotonic() + 3.0
-            while time.monotonic() < deadline and not self.window.should_close:
-                if any(e.action == "press" for e in self.window.wait_events(0.05)):
-                    break
-
-    def close(self) -> None:
-        try:
-            self.renderer.release()
-        finally:
-            self.window.close()
-
 
 # --------------------------------------------------------------------------- the engine
 

@@ -150,3 +150,18 @@ class WindowSession:
                 return True
             if not self._pause():
                 return False
+
+    def end(self, state: str) -> None:
+        """The end screen after a completed session (3 s, or until a key)."""
+        if state == "completed":
+            self._text(self.protocol.instructions.end_text)
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and not self.window.should_close:
+                if any(e.action == "press" for e in self.window.wait_events(0.05)):
+                    break
+
+    def close(self) -> None:
+        try:
+            self.renderer.release()
+        finally:
+            self.window.close()
