@@ -44,8 +44,7 @@ from jnd.errors import JndlabError
 from jnd.mesh import load_mesh
 
 from .design import STREAM_ORDER, STREAM_RATER, rating_schedule, rng_for, trial_rng
-from .logs import RATING_COLUMNS, LogError, TsvLog, columns_dict, iso_utc, read_rows, recover_truncated, utc_now, \
-    write_sidecar
+from .logs import RATING_COLUMNS, LogError, TsvLog, columns_dict, iso_utc, read_rows, recover_truncated, utc_now
 from .observers import HumanObserver, SimulatedRater
 from .protocol import file_sha256
 from .screens import WindowSession
@@ -347,7 +346,7 @@ def _check_rows(rows, schedule, entries, source) -> None:
 
 def run_rating(ctx) -> tuple[str, int, int, int]:
     """Run or resume a rating session; returns ``(state, n_logged, n_planned, n_run)``."""
-    from .session import add_event, base_sidecar, end_session, fail_session, transfer_of
+    from .session import base_sidecar, end_session, fail_session, start_session, transfer_of
     from .yesno import _Hooks
 
     p = ctx.protocol
@@ -420,16 +419,9 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
         raise JndlabError(str(exc).splitlines()[0]) from None
     written = False
     try:
-        info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
-        if recovered is not None:
-            info["truncated_line_saved_to"] = str(recovered)
-        event = "resume" if existing is not None else "start"
-        add_event(sidecar, event, **info)
-        sidecar["state"] = "running"
-        sidecar["n_trials_logged"] = n_logged
-        write_sidecar(files.json, sidecar)
+        start_session(ctx, presenter, sidecar=sidecar, files=files, resumed=existing is not None,
+                      recovered=recovered, n_logged=n_logged, n_planned=len(schedule))
         written = True
-        ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": len(schedule), "tsv": str(files.tsv)})
         with TsvLog(files.tsv, RATING_COLUMNS) as log:
             if n_logged < len(schedule) and not presenter.begin(next_trial=n_logged + 1, n_trials=len(schedule)):
                 state = "aborted"

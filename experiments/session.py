@@ -256,6 +256,21 @@ def add_event(sidecar: dict, event: str, **info) -> None:
     sidecar.setdefault("history", []).append({"event": event, "utc": iso_utc(utc_now()), **info})
 
 
+def start_session(ctx, presenter, *, sidecar: dict, files, resumed: bool, recovered, n_logged: int,
+                  n_planned: int) -> None:
+    """Mark a session running in its sidecar (a start or resume event, with how it is rendered and any
+    truncated line saved aside) before its first trial, and say so."""
+    event = "resume" if resumed else "start"
+    info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
+    if recovered is not None:
+        info["truncated_line_saved_to"] = str(recovered)
+    add_event(sidecar, event, **info)
+    sidecar["state"] = "running"
+    sidecar["n_trials_logged"] = n_logged
+    write_sidecar(files.json, sidecar)
+    ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": n_planned, "tsv": str(files.tsv)})
+
+
 def finish_sidecar(sidecar: dict, path, state: str, n_logged: int, *, interrupted: bool = False) -> None:
     """Record how a session ended (completed, aborted, interrupted) and rewrite its sidecar."""
     sidecar["state"] = state

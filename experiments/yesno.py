@@ -514,7 +514,7 @@ def _row(k, plan, x_cmd, c_cmd, dc, used, clamped, q, stim, answer) -> dict:
 def run_yesno(ctx) -> tuple[str, int, int, int]:
     """Run or resume a Yes/No session (see :mod:`experiments.session`); returns ``(state, n_logged, n_planned, n_run)``."""
     from .csf_threshold import model_csf_threshold, participant_csf_threshold
-    from .session import add_event, base_sidecar, end_session, fail_session, transfer_of
+    from .session import base_sidecar, end_session, fail_session, start_session, transfer_of
 
     p = ctx.protocol
     files = ctx.files
@@ -603,16 +603,9 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
     assert tuple(presenter.viewport_px) == tuple(viewport)
     written = False
     try:
-        event = "resume" if existing is not None else "start"
-        info = {"next_trial": n_logged + 1, "rendering": presenter.rendering_info()}
-        if recovered is not None:
-            info["truncated_line_saved_to"] = str(recovered)
-        add_event(sidecar, event, **info)
-        sidecar["state"] = "running"
-        sidecar["n_trials_logged"] = n_logged
-        write_sidecar(files.json, sidecar)
+        start_session(ctx, presenter, sidecar=sidecar, files=files, resumed=existing is not None,
+                      recovered=recovered, n_logged=n_logged, n_planned=len(schedule))
         written = True
-        ctx.progress(event, {"next_trial": n_logged + 1, "n_trials": len(schedule), "tsv": str(files.tsv)})
         with TsvLog(files.tsv, YESNO_COLUMNS) as log:
             if n_logged < len(schedule) and not presenter.begin(next_trial=n_logged + 1, n_trials=len(schedule)):
                 state = "aborted"

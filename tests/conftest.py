@@ -52,8 +52,12 @@ def gl_context():
 
 
 @contextlib.contextmanager
-def _xvfb(depth: int):
-    """Run an Xvfb server (1920x1080, ``depth`` bits) on a free display number; yields ``":N"``."""
+def start_xvfb(depth: int = 24, fbdir=None):
+    """Run an Xvfb server (1920x1080, ``depth`` bits) on a free display number; yields ``":N"``.
+
+    With ``fbdir`` the server also keeps its framebuffer there as an XWD file (``Xvfb_screen0``),
+    so a test can read back what is on screen.
+    """
     import shutil
     import subprocess
 
@@ -61,7 +65,8 @@ def _xvfb(depth: int):
     assert exe is not None, "Xvfb is not installed (Debian package xvfb); the window tests need it"
     read_fd, write_fd = os.pipe()
     proc = subprocess.Popen(
-        [exe, "-displayfd", str(write_fd), "-screen", "0", f"1920x1080x{depth}", "-nolisten", "tcp"],
+        [exe, "-displayfd", str(write_fd), "-screen", "0", f"1920x1080x{depth}", "-nolisten", "tcp"]
+        + ([] if fbdir is None else ["-fbdir", str(fbdir)]),
         pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )
     os.close(write_fd)
@@ -89,12 +94,12 @@ def xvfb_display():
     an EGL context created earlier in the same process (the ``gl_context`` fixture) makes
     ``glXMakeCurrent`` fail.
     """
-    with _xvfb(24) as display:
+    with start_xvfb(24) as display:
         yield display
 
 
 @pytest.fixture(scope="session")
 def xvfb_display_10bit():
     """Like ``xvfb_display`` with 30-bit colour: glfw windows can get a 10-bit-per-channel framebuffer."""
-    with _xvfb(30) as display:
+    with start_xvfb(30) as display:
         yield display

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import start_xvfb
 from experiments.logs import read_tsv
 from experiments.protocol import load_protocol
 from stimuli.csf import csf_stimulus
@@ -37,28 +38,10 @@ CSF = REPO / "protocols" / "csf.toml"
 @pytest.fixture(scope="module")
 def xvfb(tmp_path_factory):
     """An Xvfb server whose framebuffer is a file: yields ``(display, path of the framebuffer)``."""
-    exe = shutil.which("Xvfb")
-    assert exe is not None, "Xvfb is not installed (Debian package xvfb)"
     assert shutil.which("xdotool"), "xdotool is not installed (Debian package xdotool)"
     fbdir = tmp_path_factory.mktemp("fb")
-    read_fd, write_fd = os.pipe()
-    proc = subprocess.Popen([exe, "-displayfd", str(write_fd), "-screen", "0", "1920x1080x24", "-nolisten", "tcp",
-                             "-fbdir", str(fbdir)], pass_fds=(write_fd,), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    os.close(write_fd)
-    try:
-        with os.fdopen(read_fd) as pipe:
-            number = pipe.readline().strip()
-        assert number.isdigit(), proc.stderr.read().decode()[-500:]
-        yield f":{number}", fbdir / "Xvfb_screen0"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        proc.stderr.close()
+    with start_xvfb(24, fbdir) as display:
+        yield display, fbdir / "Xvfb_screen0"
 
 
 def read_screen(path: Path) -> np.ndarray:
