@@ -70,6 +70,48 @@ def _lm(residual_jac, theta0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, tol
     return theta, done
 
 
+def csf_residual_jac(frequency_cpd, log10_sensitivity, w):
+    """The CSF fit's weighted residual and analytic Jacobian, ``theta (R, 3) -> (r (R, K), J (R, K, 3))``.
+
+    ``theta`` = ``ln(1 - a), ln f0, ln p`` (:mod:`analysis.csf_fit`); ``frequency_cpd`` (K,) or (R, K);
+    ``log10_sensitivity`` and ``w`` (R, K) (``w = 1``, ``y = 0``: the Jacobian is the gradient of
+    ``log10 csf``).
+    """
+    f = np.asarray(frequency_cpd, dtype=np.float64)
+    ln_f = np.log(f)
+
+    def residual_jac(theta):
+        big_a, f0, p = np.exp(theta[:, 0:1]), np.exp(theta[:, 1:2]), np.exp(theta[:, 2:3])
+        lin = big_a + f / f0
+        fp = f**p
+        r = w * (np.log10(lin) - fp / LN10 - log10_sensitivity)
+        jac = np.stack(np.broadcast_arrays(big_a / lin, -(f / f0) / lin, -fp * ln_f * p), axis=2) / LN10
+        return r, w[:, :, None] * jac
+
+    return residual_jac
+
+
+def masking_residual_jac(mask_norm, log10_threshold_norm, w):
+    """The masking fit's weighted residual and analytic Jacobian, ``theta (R, 3) -> (r (R, K), J (R, K, 3))``.
+
+    ``theta`` = ``ln g, ln s, ln b`` (:mod:`analysis.masking_fit`); ``mask_norm``, ``log10_threshold_norm``
+    and ``w`` (R, K).
+    """
+    ln_c = np.log(np.asarray(mask_norm, dtype=np.float64))
+
+    def residual_jac(theta):
+        ln_g, s, b = theta[:, 0:1], np.exp(theta[:, 1:2]), np.exp(theta[:, 2:3])
+        z = ln_g + s * ln_c  # ln(g c^s)
+        bz = b * z
+        soft = np.logaddexp(0.0, bz)  # ln(1 + (g c^s)^b)
+        sig = np.exp(bz - soft)  # u / (1 + u)
+        r = w * (soft / (b * LN10) - log10_threshold_norm)
+        jac = np.stack([sig, sig * s * ln_c, sig * z - soft / b], axis=2) / LN10
+        return r, w[:, :, None] * jac
+
+    return residual_jac
+
+
 def fit_csf_replicates(frequency_cpd, log10_sensitivity, se, *, start: CSF):
     """:func:`analysis.csf_fit.fit_csf` (one start: ``start``) of every row of ``log10_sensitivity``.
 
@@ -90,14 +132,7 @@ def fit_csf_replicates(frequency_cpd, log10_sensitivity, se, *, start: CSF):
     y = np.asarray(log10_sensitivity, dtype=np.float64)
     w = np.stack([weights(row, f.size) for row in np.asarray(se, dtype=np.float64)])
 
-    def residual_jac(theta):
-        big_a, f0, p = np.exp(theta[:, 0:1]), np.exp(theta[:, 1:2]), np.exp(theta[:, 2:3])
-        lin = big_a + f / f0
-        fp = f**p
-        r = w * (np.log10(lin) - fp / LN10 - y)
-        jac = np.stack([big_a / lin, -(f / f0) / lin, -fp * np.log(f) * p], axis=2) / LN10
-        return r, w[:, :, None] * jac
-
+    residual_jac = csf_residual_jac(f, y, w)
     s0 = np.array([np.log(1.0 - start.a), np.log(start.f0), np.log(start.p)])
     theta, done = _lm(residual_jac, np.tile(s0, (y.shape[0], 1)), *CSF_BOUNDS)
     params = np.stack([1.0 - np.exp(theta[:, 0]), np.exp(theta[:, 1]), np.exp(theta[:, 2])], axis=1)
@@ -123,18 +158,7 @@ def fit_masking_replicates(mask_norm, log10_threshold_norm, se, *, start: Maskin
     c = np.asarray(mask_norm, dtype=np.float64)
     y = np.asarray(log10_threshold_norm, dtype=np.float64)
     w = np.stack([weights(row, c.shape[1]) for row in np.asarray(se, dtype=np.float64)])
-    ln_c = np.log(c)
-
-    def residual_jac(theta):
-        ln_g, s, b = theta[:, 0:1], np.exp(theta[:, 1:2]), np.exp(theta[:, 2:3])
-        z = ln_g + s * ln_c  # ln(g c^s)
-        bz = b * z
-        soft = np.logaddexp(0.0, bz)  # ln(1 + (g c^s)^b)
-        sig = np.exp(bz - soft)  # u / (1 + u)
-        r = w * (soft / (b * LN10) - y)
-        jac = np.stack([sig, sig * s * ln_c, sig * z - soft / b], axis=2) / LN10
-        return r, w[:, :, None] * jac
-
+    residual_jac = masking_residual_jac(c, y, w)
     s0 = np.log([start.gain, start.s, start.b])
     theta, done = _lm(residual_jac, np.tile(s0, (y.shape[0], 1)), *MASKING_BOUNDS)
     return np.exp(theta), done & np.all(np.isfinite(y) & np.isfinite(c), axis=1)

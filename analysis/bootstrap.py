@@ -49,9 +49,11 @@ from jnd.perception import CSF, Masking, PerceptualModel, csf_formula, masking_f
 from quest import QuestParams
 
 from .batch_fit import fit_csf_replicates, fit_masking_replicates
-from .csf_fit import fit_csf
+from .csf_fit import CSFFit, fit_csf
+from .fit_se import csf_log_se, masking_log_se
+from .intervals import basic_interval, percentile_interval, studentized_interval  # noqa: F401 (re-exported)
 from .logs import Folder
-from .masking_fit import fit_masking
+from .masking_fit import MaskingFit, fit_masking
 from .simulate import simulate_staircases
 from .slope_fit import fit_slope_replicates
 from .thresholds import QUEST_KEYS, all_thresholds
@@ -61,6 +63,15 @@ PILOT_FRACTION = 0.25
 #: Frequencies (cpd) and normalised mask contrasts of the pointwise bands in the plots.
 BAND_FREQUENCIES_CPD = np.geomspace(1.0, 20.0, 41)
 BAND_MASK_NORM = np.geomspace(0.3, 6.0, 41)
+#: Which interval each reported quantity gets (:mod:`analysis.intervals`; chosen by ``make coverage``).
+#: The masking curve's points keep the basic interval: below c~ = 1 Eq. (7) pins the curve to 1 whatever
+#: the data (its SE goes to 0 as b grows), where a studentized error is 0 / 0.
+INTERVAL_METHODS = {**dict.fromkeys(["csf_sensitivity", "csf_peak_sensitivity", "csf_peak_cpd", "masking_gain"],
+                                    "studentized"),
+                    **dict.fromkeys(["beta", "masking_threshold_norm", "csf_a", "csf_f0", "csf_p", "masking_s",
+                                     "masking_b", "bands"], "basic")}
+#: Stand-in CSF parameters (a, f0, p) for the rows of failed fits, whose SEs are then set to NaN.
+CSF_SAFE = np.array([CSF().a, CSF().f0, CSF().p])
 #: Normalised mask contrasts at which the masking curve's intervals are reported: the paper's 7 (§3.3.2).
 MASK_NORM_POINTS = np.geomspace(0.6, 4.0, 7)
 
@@ -216,6 +227,8 @@ class Replicates:
     csf_params : (R, 3) a, f0, p; peak_cpd, peak_sensitivity, gain, s, b, beta : (R,);
     masking_band : (R, 41) at BAND_MASK_NORM and masking_points : (R, 7) at MASK_NORM_POINTS, or None
     without masking data.
+    se_log : dict of the delta-method SEs of the natural logs (:mod:`analysis.fit_se`) of ``csf`` (R, F),
+    ``peak_sensitivity``, ``peak_cpd``, and with masking data ``gain`` (R,) and ``masking_points`` (R, 7).
     """
 
     frequency_cpd: np.ndarray
@@ -230,6 +243,7 @@ class Replicates:
     masking_band: np.ndarray | None
     masking_points: np.ndarray | None
     beta: np.ndarray
+    se_log: dict
 
 
 def _fit_rows(batch, scalar, n_rep: int):
@@ -280,6 +294,8 @@ def analyse(design: Design, runs, *, start: PerceptualModel, gamma: float, lapse
                peak_cpd=peaks, peak_sensitivity=np.array([csf_values([pk])[k, 0] if ok else np.nan
                                                           for k, (pk, ok) in enumerate(zip(peaks, good))]),
                gain=None, s=None, b=None, masking_band=None, masking_points=None)
+    se_log = _nan_where(csf_log_se(np.where(good[:, None], p, CSF_SAFE), freq, y, se, at_cpd=freq,
+                                   peak_cpd=np.where(good, peaks, 1.0)), ~good)
     if with_masking:
         mp = _Pooling.of(design, "masking")
         m = mp.members
@@ -302,101 +318,25 @@ def analyse(design: Design, runs, *, start: PerceptualModel, gamma: float, lapse
 
         out.update(gain=q[:, 0], s=q[:, 1], b=q[:, 2], masking_band=masking_values(BAND_MASK_NORM),
                    masking_points=masking_values(MASK_NORM_POINTS))
+        m_se = masking_log_se(np.where(ok[:, None], q, 1.0), 10**lmn, ltn, se_m, at_mask_norm=MASK_NORM_POINTS)
+        se_log.update(_nan_where({"gain": m_se["gain"], "masking_points": m_se["points"]}, ~ok))
     beta, _, _ = fit_slope_replicates(runs.x, runs.r, design.group[runs.staircase], gamma=gamma, lapse=lapse,
                                       beta0=beta0, t0=t0_groups)
     out["beta"] = beta
-    return Replicates(**out)
+    return Replicates(**out, se_log=se_log)
 
 
-# ----------------------------------------------------------------------------- intervals
-
-
-def _order_stat_se(d: np.ndarray, p: float) -> float:
-    """Monte Carlo SE of the ``p`` quantile of ``d``: half the spread of the order statistics ``B p +- sqrt(B p (1-p))``."""
-    b = d.size
-    half = math.sqrt(b * p * (1.0 - p))
-    lo = int(min(b - 1, max(0, math.floor(b * p - half))))
-    hi = int(min(b - 1, max(0, math.ceil(b * p + half))))
-    s = np.sort(d)
-    return float(0.5 * (s[hi] - s[lo]))
-
-
-def basic_interval(estimate, simulated, replicates, *, level: float = 0.95) -> dict:
-    """Basic bootstrap interval of a positive quantity in log units, with the Monte Carlo SE of each bound.
-
-    Parameters
-    ----------
-    estimate : float or (F,) float
-        From the data.
-    simulated : float or (F,) float
-        The quantity's value in the model the replicates were simulated from.
-    replicates : (R,) or (R, F) float
-        Its estimate in each replicate (NaN for a failed one, left out).
-
-    Returns
-    -------
-    dict
-        ``lower``, ``upper``, ``lower_mc_se``, ``upper_mc_se`` (same units as ``estimate``),
-        ``bias_log`` (mean of ``log q* - log q_sim``) and ``n`` (replicates used), each a float or list.
-    """
-    est = np.atleast_1d(np.asarray(estimate, float))
-    sim = np.atleast_1d(np.asarray(simulated, float))
-    rep = np.asarray(replicates, float).reshape(-1, est.size)
-    a = (1.0 - level) / 2.0
-    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
-    for j in range(est.size):
-        d = np.log(rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]) - np.log(sim[j])
-        if d.size < 10:
-            for k in out:
-                out[k].append(float("nan") if k != "n" else int(d.size))
-            continue
-        q_hi, q_lo = np.quantile(d, [1.0 - a, a])
-        lower, upper = est[j] * math.exp(-q_hi), est[j] * math.exp(-q_lo)
-        out["lower"].append(float(lower))
-        out["upper"].append(float(upper))
-        out["lower_mc_se"].append(float(lower * _order_stat_se(d, 1.0 - a)))
-        out["upper_mc_se"].append(float(upper * _order_stat_se(d, a)))
-        out["bias_log"].append(float(np.mean(d)))
-        out["n"].append(int(d.size))
-    if np.ndim(estimate) == 0:
-        return {k: v[0] for k, v in out.items()}
+def _nan_where(values: dict, bad: np.ndarray) -> dict:
+    """``values`` with the rows of failed fits set to NaN."""
+    out = {}
+    for k, v in values.items():
+        v = np.array(v, dtype=np.float64)
+        v[bad] = np.nan
+        out[k] = v
     return out
 
 
-def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95, bias_corrected: bool = False) -> dict:
-    """Percentile interval (optionally bias-corrected, "BC") of a positive quantity, shifted to the estimate.
-
-    The quantiles of ``log q*`` (at ``a`` and ``1 - a``; BC: at ``Phi(2 z0 +- z)`` with
-    ``z0 = Phi^-1(P(q* < q_sim))``), moved by ``log q_hat - log q_sim``.  For a bias that is a pure
-    shift in log units, BC equals :func:`basic_interval`; it differs where the replicates' spread is
-    skewed, e.g. near a bound.  Used by the coverage benchmark to compare the methods.
-    """
-    from scipy.stats import norm
-
-    est = np.atleast_1d(np.asarray(estimate, float))
-    sim = np.atleast_1d(np.asarray(simulated, float))
-    rep = np.asarray(replicates, float).reshape(-1, est.size)
-    a = (1.0 - level) / 2.0
-    lower, upper = [], []
-    for j in range(est.size):
-        r = rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]
-        if r.size < 10:
-            lower.append(np.nan), upper.append(np.nan)
-            continue
-        d = np.log(r)
-        p_lo, p_hi = a, 1.0 - a
-        if bias_corrected:
-            frac = np.clip(np.mean(d < math.log(sim[j])) + 0.5 * np.mean(d == math.log(sim[j])), 0.5 / d.size,
-                           1 - 0.5 / d.size)
-            z0 = norm.ppf(frac)
-            p_lo, p_hi = norm.cdf(2 * z0 + norm.ppf(a)), norm.cdf(2 * z0 + norm.ppf(1 - a))
-        q_lo, q_hi = np.quantile(d, [p_lo, p_hi])
-        shift = math.log(est[j]) - math.log(sim[j])
-        lower.append(float(math.exp(q_lo + shift)))
-        upper.append(float(math.exp(q_hi + shift)))
-    if np.ndim(estimate) == 0:
-        return {"lower": lower[0], "upper": upper[0]}
-    return {"lower": lower, "upper": upper}
+# ----------------------------------------------------------------------------- intervals
 
 
 @dataclass(frozen=True, eq=False)
@@ -410,14 +350,15 @@ class Bootstrap:
     info: dict
 
 
-def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | None, gamma: float, lapse: float,
-        n_rep: int, rng: np.random.Generator) -> Bootstrap:
+def run(design: Design, *, csf_fit: CSFFit, masking_fit: MaskingFit | None, beta_ml: float | None, gamma: float,
+        lapse: float, n_rep: int, rng: np.random.Generator) -> Bootstrap:
     """The parametric bootstrap of the whole experiment (module docstring).
 
     Parameters
     ----------
     design : Design
-    csf, masking : the pooled fits (``masking`` None: no masking data, the masking part is skipped)
+    csf_fit, masking_fit : the pooled fits and the points they were fitted to (``masking_fit`` None: no
+        masking data, the masking part is skipped)
     beta_ml : float or None
         The slope's ML estimate (None: the slope was not fitted; the paper's 3.6 is simulated).
     gamma, lapse : float
@@ -428,6 +369,8 @@ def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | N
     """
     if int(n_rep) != n_rep or n_rep < 10:
         raise ValueError(f"n_rep={n_rep!r}: the bootstrap needs at least 10 replicates (0 turns it off)")
+    csf = csf_fit.csf
+    masking = masking_fit.masking if masking_fit is not None else None
     fitted_masking = masking if masking is not None else Masking()
     model = PerceptualModel(csf=csf, masking=fitted_masking)
     truth = true_log10_thresholds(design, model)
@@ -454,18 +397,26 @@ def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | N
                    beta0=beta_sim, t0_groups=t0_groups, with_masking=masking is not None)
     freq = reps.frequency_cpd
     peak = csf.peak_cpd()
+    se = csf_log_se(np.array([[csf.a, csf.f0, csf.p]]), csf_fit.frequency_cpd, csf_fit.log10_sensitivity[None],
+                    csf_fit.se[None], at_cpd=freq, peak_cpd=[peak])
+    sens, peak_sens = np.asarray(csf(freq), float), float(csf(peak))
     iv = {
-        "csf_sensitivity": {"frequency_cpd": freq.tolist(), "estimate": np.asarray(csf(freq), float).tolist(),
-                            **basic_interval(csf(freq), csf(freq), reps.csf)},
-        "csf_peak_sensitivity": basic_interval(float(csf(peak)), float(csf(peak)), reps.peak_sensitivity),
-        "csf_peak_cpd": basic_interval(peak, peak, reps.peak_cpd),
+        "csf_sensitivity": {"frequency_cpd": freq.tolist(), "estimate": sens.tolist(),
+                            **studentized_interval(sens, se["csf"][0], sens, reps.csf, reps.se_log["csf"])},
+        "csf_peak_sensitivity": studentized_interval(peak_sens, se["peak_sensitivity"][0], peak_sens,
+                                                     reps.peak_sensitivity, reps.se_log["peak_sensitivity"]),
+        "csf_peak_cpd": studentized_interval(peak, se["peak_cpd"][0], peak, reps.peak_cpd, reps.se_log["peak_cpd"]),
         "csf_a": _one_minus(basic_interval(1.0 - csf.a, 1.0 - csf.a, 1.0 - reps.csf_params[:, 0])),
         "csf_f0": basic_interval(csf.f0, csf.f0, reps.csf_params[:, 1]),
         "csf_p": basic_interval(csf.p, csf.p, reps.csf_params[:, 2]),
     }
     bands = {"csf": _band(csf(BAND_FREQUENCIES_CPD), reps.csf_band)}
     if masking is not None:
-        iv.update(masking_gain=basic_interval(masking.gain, masking.gain, reps.gain),
+        m_se = masking_log_se(np.array([[masking.gain, masking.s, masking.b]]), masking_fit.mask_norm[None],
+                              masking_fit.log10_threshold_norm[None], masking_fit.se[None],
+                              at_mask_norm=MASK_NORM_POINTS)
+        iv.update(masking_gain=studentized_interval(masking.gain, m_se["gain"][0], masking.gain, reps.gain,
+                                                    reps.se_log["gain"]),
                   masking_s=basic_interval(masking.s, masking.s, reps.s),
                   masking_b=basic_interval(masking.b, masking.b, reps.b))
         bands["masking"] = _band(masking(BAND_MASK_NORM), reps.masking_band)
@@ -479,7 +430,7 @@ def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | N
         info.update(beta_simulated=beta_sim, bias_ratio=float(math.exp(iv["beta"]["bias_log"])))
     failed = int(np.sum(~np.isfinite(reps.csf).all(axis=1) | ~np.isfinite(reps.beta)
                         | (~np.isfinite(reps.gain) if reps.gain is not None else False)))
-    info.update(replicates_failed=failed, bands=bands)
+    info.update(replicates_failed=failed, bands=bands, interval=INTERVAL_METHODS)
     return Bootstrap(intervals=iv, replicates=reps, beta=beta_corrected, beta_simulated=beta_sim, info=info)
 
 

@@ -78,8 +78,8 @@ def one_panel(job) -> dict:
         t = true_values[name]
         out[name] = {"covered": bool(lo <= t <= hi), "width": (hi - lo) / t, "mc_se": max(se_lo, se_hi) / t,
                      "below": bool(t < lo), "above": bool(t > hi)}
-    # The same replicates read as percentile and bias-corrected percentile intervals (method comparison).
-    from analysis.bootstrap import percentile_interval
+    # The same replicates read as basic, percentile and bias-corrected percentile intervals (method comparison).
+    from analysis.intervals import basic_interval, percentile_interval
 
     reps, m = res.bootstrap.replicates, res.model
     triples = {**{f"csf at {fk:g} cpd": (float(m.csf(fk)), float(m.csf(fk)), reps.csf[:, j]) for j, fk in enumerate(f)},
@@ -94,6 +94,8 @@ def one_panel(job) -> dict:
         for method, bc in (("percentile", False), ("bc", True)):
             iv = percentile_interval(est, sim, rep, bias_corrected=bc)
             out[name][method] = bool(iv["lower"] <= t <= iv["upper"])
+        iv = basic_interval(est, sim, rep)
+        out[name]["basic"] = bool(iv["lower"] <= t <= iv["upper"])
     return {"panel": k, "quantities": out, "seconds": time.perf_counter() - start,
             "beta_estimate": res.model.psychometric.beta}
 
@@ -126,8 +128,13 @@ def report(results: list[dict], *, truth: str, participants: int, sessions: int,
         lines.append(f"{name:24s} {c:4d}/{n:<4d} {100 * c / n:8.1f}% [{100 * lo:5.1f}, {100 * hi:5.1f}] % "
                      f"{below:4d}/{above:<4d} {100 * np.median([x['width'] for x in q]):6.1f}% "
                      f"{100 * np.median([x['mc_se'] for x in q]):6.2f}%  {verdict}")
-    lines.append("the same replicates as other intervals (coverage %): percentile / bias-corrected percentile (BC)")
-    lines.append("  " + "; ".join(f"{name} {100 * np.mean([r['quantities'][name]['percentile'] for r in results]):.0f}"
+    from analysis.bootstrap import INTERVAL_METHODS
+
+    lines.append("the reported interval is studentized (bootstrap-t) for " + ", ".join(
+        k for k, v in INTERVAL_METHODS.items() if v == "studentized") + "; basic for the others (analysis.bootstrap)")
+    lines.append("the same replicates as other intervals (coverage %): basic / percentile / bias-corrected percentile (BC)")
+    lines.append("  " + "; ".join(f"{name} {100 * np.mean([r['quantities'][name]['basic'] for r in results]):.0f}"
+                                  f"/{100 * np.mean([r['quantities'][name]['percentile'] for r in results]):.0f}"
                                   f"/{100 * np.mean([r['quantities'][name]['bc'] for r in results]):.0f}"
                                   for name in names))
     load = os.getloadavg()

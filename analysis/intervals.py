@@ -1,0 +1,192 @@
+"""Bootstrap intervals of a positive quantity from simulated replicates: basic, percentile (BC) and studentized.
+
+Every interval here is computed in log units from the replicates of a parametric bootstrap
+(:mod:`analysis.bootstrap`): ``q_hat`` is the data's estimate, ``q_sim`` the quantity's value in the
+model the replicates were simulated from, ``q*`` each replicate's estimate.
+
+- :func:`basic_interval`: ``D = ln q* - ln q_sim``; ``q_hat exp(-D_975) .. q_hat exp(-D_025)``.
+  Exact when the error's distribution does not depend on the parameters (a pivot).
+- :func:`studentized_interval` (bootstrap-t): ``t = (ln q* - ln q_sim) / se*`` with each replicate's
+  own standard error (:mod:`analysis.fit_se`); ``ln q_hat - t_975 se_hat .. ln q_hat - t_025 se_hat``.
+  Where the spread of the estimate depends on the parameters (the masking gain: a fit with a low
+  ``b`` is several times less determined than one with a high ``b``), dividing by each fit's own SE
+  restores the pivot the basic interval assumes; the coverage benchmark measures the difference.
+- :func:`percentile_interval` (optionally bias-corrected): for the benchmark's comparison.
+
+The Monte Carlo error of each bound is the half-width of the 68 % binomial interval of the order
+statistic it is read from (``B p +- sqrt(B p (1 - p))``), propagated to the bound.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["basic_interval", "percentile_interval", "studentized_interval"]
+
+
+def _order_stat_se(d: np.ndarray, p: float) -> float:
+    """Monte Carlo SE of the ``p`` quantile of ``d``: half the spread of the order statistics ``B p +- sqrt(B p (1-p))``."""
+    b = d.size
+    half = math.sqrt(b * p * (1.0 - p))
+    lo = int(min(b - 1, max(0, math.floor(b * p - half))))
+    hi = int(min(b - 1, max(0, math.ceil(b * p + half))))
+    s = np.sort(d)
+    if not (np.isfinite(s[hi]) and np.isfinite(s[lo])):
+        return math.inf  # an order statistic at +-inf (a studentized error with a zero SE)
+    return float(0.5 * (s[hi] - s[lo]))
+
+
+def basic_interval(estimate, simulated, replicates, *, level: float = 0.95) -> dict:
+    """Basic bootstrap interval of a positive quantity in log units, with the Monte Carlo SE of each bound.
+
+    Parameters
+    ----------
+    estimate : float or (F,) float
+        From the data.
+    simulated : float or (F,) float
+        The quantity's value in the model the replicates were simulated from.
+    replicates : (R,) or (R, F) float
+        Its estimate in each replicate (NaN for a failed one, left out).
+
+    Returns
+    -------
+    dict
+        ``lower``, ``upper``, ``lower_mc_se``, ``upper_mc_se`` (same units as ``estimate``),
+        ``bias_log`` (mean of ``log q* - log q_sim``) and ``n`` (replicates used), each a float or list.
+    """
+    est = np.atleast_1d(np.asarray(estimate, float))
+    sim = np.atleast_1d(np.asarray(simulated, float))
+    rep = np.asarray(replicates, float).reshape(-1, est.size)
+    a = (1.0 - level) / 2.0
+    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
+    for j in range(est.size):
+        d = np.log(rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]) - np.log(sim[j])
+        if d.size < 10:
+            for k in out:
+                out[k].append(float("nan") if k != "n" else int(d.size))
+            continue
+        q_hi, q_lo = np.quantile(d, [1.0 - a, a])
+        lower, upper = est[j] * math.exp(-q_hi), est[j] * math.exp(-q_lo)
+        out["lower"].append(float(lower))
+        out["upper"].append(float(upper))
+        out["lower_mc_se"].append(float(lower * _order_stat_se(d, 1.0 - a)))
+        out["upper_mc_se"].append(float(upper * _order_stat_se(d, a)))
+        out["bias_log"].append(float(np.mean(d)))
+        out["n"].append(int(d.size))
+    if np.ndim(estimate) == 0:
+        return {k: v[0] for k, v in out.items()}
+    return out
+
+
+def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95, bias_corrected: bool = False) -> dict:
+    """Percentile interval (optionally bias-corrected, "BC") of a positive quantity, shifted to the estimate.
+
+    The quantiles of ``log q*`` (at ``a`` and ``1 - a``; BC: at ``Phi(2 z0 +- z)`` with
+    ``z0 = Phi^-1(P(q* < q_sim))``), moved by ``log q_hat - log q_sim``.  For a bias that is a pure
+    shift in log units, BC equals :func:`basic_interval`; it differs where the replicates' spread is
+    skewed, e.g. near a bound.  Used by the coverage benchmark to compare the methods.
+    """
+    from scipy.stats import norm
+
+    est = np.atleast_1d(np.asarray(estimate, float))
+    sim = np.atleast_1d(np.asarray(simulated, float))
+    rep = np.asarray(replicates, float).reshape(-1, est.size)
+    a = (1.0 - level) / 2.0
+    lower, upper = [], []
+    for j in range(est.size):
+        r = rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]
+        if r.size < 10:
+            lower.append(np.nan), upper.append(np.nan)
+            continue
+        d = np.log(r)
+        p_lo, p_hi = a, 1.0 - a
+        if bias_corrected:
+            frac = np.clip(np.mean(d < math.log(sim[j])) + 0.5 * np.mean(d == math.log(sim[j])), 0.5 / d.size,
+                           1 - 0.5 / d.size)
+            z0 = norm.ppf(frac)
+            p_lo, p_hi = norm.cdf(2 * z0 + norm.ppf(a)), norm.cdf(2 * z0 + norm.ppf(1 - a))
+        q_lo, q_hi = np.quantile(d, [p_lo, p_hi])
+        shift = math.log(est[j]) - math.log(sim[j])
+        lower.append(float(math.exp(q_lo + shift)))
+        upper.append(float(math.exp(q_hi + shift)))
+    if np.ndim(estimate) == 0:
+        return {"lower": lower[0], "upper": upper[0]}
+    return {"lower": lower, "upper": upper}
+
+
+
+
+def studentized_interval(estimate, estimate_se, simulated, replicates, replicate_se, *, level: float = 0.95) -> dict:
+    """Studentized (bootstrap-t) interval of a positive quantity in log units, with the Monte Carlo SE of each bound.
+
+    Parameters
+    ----------
+    estimate, estimate_se : float or (F,) float
+        The data's estimate and the SE of its natural log (:mod:`analysis.fit_se`).
+    simulated : float or (F,) float
+        The quantity's value in the model the replicates were simulated from.
+    replicates, replicate_se : (R,) or (R, F) float
+        Each replicate's estimate and the SE of its log, computed as the data's (NaN for a failed
+        replicate, left out; a replicate with a zero SE has an infinite ``t`` and stays in).
+
+    Returns
+    -------
+    dict
+        ``lower``, ``upper``, ``lower_mc_se``, ``upper_mc_se``, ``bias_log`` (mean of
+        ``ln q* - ln q_sim``, as :func:`basic_interval`) and ``n`` (replicates used).  Where the
+        data's own SE is not a positive finite number the bounds are NaN.
+    """
+    est = np.atleast_1d(np.asarray(estimate, float))
+    est_se = np.atleast_1d(np.asarray(estimate_se, float))
+    sim = np.atleast_1d(np.asarray(simulated, float))
+    rep = np.asarray(replicates, float).reshape(-1, est.size)
+    rep_se = np.asarray(replicate_se, float).reshape(-1, est.size)
+    a = (1.0 - level) / 2.0
+    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
+    for j in range(est.size):
+        keep = np.isfinite(rep[:, j]) & (rep[:, j] > 0) & np.isfinite(rep_se[:, j]) & (rep_se[:, j] >= 0)
+        d = np.log(rep[keep, j]) - math.log(sim[j])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = d / rep_se[keep, j]
+        t = t[~np.isnan(t)]
+        if t.size < 10 or not (np.isfinite(est_se[j]) and est_se[j] > 0):
+            for k in out:
+                out[k].append(float("nan") if k != "n" else int(t.size))
+            continue
+        s = np.sort(t)
+        t_hi, t_lo = _quantile_sorted(s, 1.0 - a), _quantile_sorted(s, a)
+        ln_est = math.log(est[j])
+        lower, upper = _exp(ln_est - t_hi * est_se[j]), _exp(ln_est - t_lo * est_se[j])
+        out["lower"].append(float(lower))
+        out["upper"].append(float(upper))
+        out["lower_mc_se"].append(_product(lower, est_se[j], _order_stat_se(t, 1.0 - a)))
+        out["upper_mc_se"].append(_product(upper, est_se[j], _order_stat_se(t, a)))
+        out["bias_log"].append(float(np.mean(d)))
+        out["n"].append(int(t.size))
+    if np.ndim(estimate) == 0:
+        return {k: v[0] for k, v in out.items()}
+    return out
+
+
+def _product(bound: float, se: float, t_se: float) -> float:
+    """MC error of a bound, ``bound * se * t_se``, with 0 for a bound at 0 and inf for one at inf."""
+    if bound == 0.0:
+        return 0.0
+    return math.inf if math.isinf(bound) or math.isinf(t_se) else float(bound * se * t_se)
+
+
+def _exp(x: float) -> float:
+    """``exp`` that gives 0 or inf instead of raising (a bound from an infinite ``t``)."""
+    return 0.0 if x < -745.0 else (math.inf if x > 709.0 else math.exp(x))
+
+
+def _quantile_sorted(s: np.ndarray, p: float) -> float:
+    """``np.quantile``'s linear interpolation on sorted values that may hold +-inf at their ends."""
+    h = (s.size - 1) * p
+    lo = int(math.floor(h))
+    hi = min(lo + 1, s.size - 1)
+    if s[lo] == s[hi] or h == lo:
+        return float(s[lo])
+    return float(s[lo] + (h - lo) * (s[hi] - s[lo]))
