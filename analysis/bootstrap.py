@@ -21,14 +21,16 @@ The slope is simulated at its bias-corrected value: a first pass of :data:`PILOT
 replicates at the ML slope estimates the bias ratio, the main pass runs at the corrected slope (the
 other parameters' spread depends on the slope: at the biased one, thresholds look 14 % too precise).
 
-Intervals (:func:`basic_interval`).  For a positive quantity ``q`` (a sensitivity, a gain, the
-slope) with estimate ``q_hat`` from the data and value ``q_sim`` in the simulated model, the
-replicates give ``D = log q* - log q_sim``, the distribution of the estimation error in log
-units; the 95 % interval is ``q_hat * exp(-D_975) .. q_hat * exp(-D_025)`` (the "basic" bootstrap
-interval, in log units: it corrects for bias, which a percentile interval doubles).  The slope's
-reported value is also bias-corrected, ``q_hat * exp(-mean D)``; the other estimates are the fits.
-The Monte Carlo error of each bound is the half-width of the 68 % binomial interval of the order
-statistic it is read from (``B p +- sqrt(B p (1 - p))``), propagated to the bound.
+Intervals (:mod:`analysis.intervals`, per quantity by :data:`INTERVAL_METHODS`).  For a positive
+quantity ``q`` (a sensitivity, a gain, the slope) with estimate ``q_hat`` from the data and value
+``q_sim`` in the simulated model, the replicates give ``D = ln q* - ln q_sim``, the distribution of
+the estimation error in log units.  The basic interval ``q_hat exp(-D_975) .. q_hat exp(-D_025)``
+corrects for bias (the CSF, the slope); the percentile interval ``q_hat exp(D_025) .. q_hat exp(D_975)``
+keeps the skew of replicates that pile up against a bound of their range (the masking fit, the CSF's
+peak frequency).  The slope's reported value is also bias-corrected, ``q_hat * exp(-mean D)``; the
+other estimates are the fits.  Each bound's Monte Carlo error is that of the order statistic it is
+read from.  Each replicate also carries the delta-method SEs of its fit (:mod:`analysis.fit_se`), with
+which the coverage benchmark measures the studentized (bootstrap-t) interval beside the two.
 
 What it does not cover.  The simulated observers share the pooled curves: the intervals are for
 the curves of these participants, measured with this design, not for a population of observers
@@ -51,7 +53,7 @@ from quest import QuestParams
 from .batch_fit import fit_csf_replicates, fit_masking_replicates
 from .csf_fit import CSFFit, fit_csf
 from .fit_se import csf_log_se, masking_log_se
-from .intervals import basic_interval, percentile_interval, studentized_interval  # noqa: F401 (re-exported)
+from .intervals import basic_interval, percentile_interval
 from .logs import Folder
 from .masking_fit import MaskingFit, fit_masking
 from .simulate import simulate_staircases
@@ -63,13 +65,16 @@ PILOT_FRACTION = 0.25
 #: Frequencies (cpd) and normalised mask contrasts of the pointwise bands in the plots.
 BAND_FREQUENCIES_CPD = np.geomspace(1.0, 20.0, 41)
 BAND_MASK_NORM = np.geomspace(0.3, 6.0, 41)
-#: Which interval each reported quantity gets (:mod:`analysis.intervals`; chosen by ``make coverage``).
-#: The masking curve's points keep the basic interval: below c~ = 1 Eq. (7) pins the curve to 1 whatever
-#: the data (its SE goes to 0 as b grows), where a studentized error is 0 / 0.
-INTERVAL_METHODS = {**dict.fromkeys(["csf_sensitivity", "csf_peak_sensitivity", "csf_peak_cpd", "masking_gain"],
-                                    "studentized"),
-                    **dict.fromkeys(["beta", "masking_threshold_norm", "csf_a", "csf_f0", "csf_p", "masking_s",
-                                     "masking_b", "bands"], "basic")}
+#: Which interval each reported quantity gets (:mod:`analysis.intervals`), chosen by ``make coverage``
+#: (benchmarks/bench_coverage.py, which measures every method on the same replicates): the basic interval for the
+#: CSF's sensitivities and the slope, whose errors in log units are close to a shift (the slope's ML bias, +14 %,
+#: is what the basic interval corrects); the percentile interval for the masking fit and the CSF's peak
+#: frequency, whose replicates pile up against a bound of their range (Eq. 7 >= 1; a peak on a flat CSF)
+#: with a tail away from it, which the basic interval mirrors away from the truth.
+INTERVAL_METHODS = {**dict.fromkeys(["csf_sensitivity", "csf_peak_sensitivity", "csf_a", "csf_f0", "csf_p", "beta",
+                                     "csf_band"], "basic"),
+                    **dict.fromkeys(["csf_peak_cpd", "masking_gain", "masking_s", "masking_b",
+                                     "masking_threshold_norm", "masking_band"], "percentile")}
 #: Stand-in CSF parameters (a, f0, p) for the rows of failed fits, whose SEs are then set to NaN.
 CSF_SAFE = np.array([CSF().a, CSF().f0, CSF().p])
 #: Normalised mask contrasts at which the masking curve's intervals are reported: the paper's 7 (§3.3.2).
@@ -228,7 +233,8 @@ class Replicates:
     masking_band : (R, 41) at BAND_MASK_NORM and masking_points : (R, 7) at MASK_NORM_POINTS, or None
     without masking data.
     se_log : dict of the delta-method SEs of the natural logs (:mod:`analysis.fit_se`) of ``csf`` (R, F),
-    ``peak_sensitivity``, ``peak_cpd``, and with masking data ``gain`` (R,) and ``masking_points`` (R, 7).
+    ``peak_sensitivity``, ``peak_cpd``, and with masking data ``gain`` (R,) and ``masking_points`` (R, 7)
+    (the studentized interval of the coverage benchmark's comparison).
     """
 
     frequency_cpd: np.ndarray
@@ -397,35 +403,28 @@ def run(design: Design, *, csf_fit: CSFFit, masking_fit: MaskingFit | None, beta
                    beta0=beta_sim, t0_groups=t0_groups, with_masking=masking is not None)
     freq = reps.frequency_cpd
     peak = csf.peak_cpd()
-    se = csf_log_se(np.array([[csf.a, csf.f0, csf.p]]), csf_fit.frequency_cpd, csf_fit.log10_sensitivity[None],
-                    csf_fit.se[None], at_cpd=freq, peak_cpd=[peak])
-    sens, peak_sens = np.asarray(csf(freq), float), float(csf(peak))
+    sens = np.asarray(csf(freq), float)
     iv = {
         "csf_sensitivity": {"frequency_cpd": freq.tolist(), "estimate": sens.tolist(),
-                            **studentized_interval(sens, se["csf"][0], sens, reps.csf, reps.se_log["csf"])},
-        "csf_peak_sensitivity": studentized_interval(peak_sens, se["peak_sensitivity"][0], peak_sens,
-                                                     reps.peak_sensitivity, reps.se_log["peak_sensitivity"]),
-        "csf_peak_cpd": studentized_interval(peak, se["peak_cpd"][0], peak, reps.peak_cpd, reps.se_log["peak_cpd"]),
-        "csf_a": _one_minus(basic_interval(1.0 - csf.a, 1.0 - csf.a, 1.0 - reps.csf_params[:, 0])),
-        "csf_f0": basic_interval(csf.f0, csf.f0, reps.csf_params[:, 1]),
-        "csf_p": basic_interval(csf.p, csf.p, reps.csf_params[:, 2]),
+                            **interval("csf_sensitivity", sens, sens, reps.csf)},
+        "csf_peak_sensitivity": interval("csf_peak_sensitivity", float(csf(peak)), float(csf(peak)),
+                                         reps.peak_sensitivity),
+        "csf_peak_cpd": interval("csf_peak_cpd", peak, peak, reps.peak_cpd),
+        "csf_a": _one_minus(interval("csf_a", 1.0 - csf.a, 1.0 - csf.a, 1.0 - reps.csf_params[:, 0])),
+        "csf_f0": interval("csf_f0", csf.f0, csf.f0, reps.csf_params[:, 1]),
+        "csf_p": interval("csf_p", csf.p, csf.p, reps.csf_params[:, 2]),
     }
-    bands = {"csf": _band(csf(BAND_FREQUENCIES_CPD), reps.csf_band)}
+    bands = {"csf": _band("csf_band", csf(BAND_FREQUENCIES_CPD), reps.csf_band)}
     if masking is not None:
-        m_se = masking_log_se(np.array([[masking.gain, masking.s, masking.b]]), masking_fit.mask_norm[None],
-                              masking_fit.log10_threshold_norm[None], masking_fit.se[None],
-                              at_mask_norm=MASK_NORM_POINTS)
-        iv.update(masking_gain=studentized_interval(masking.gain, m_se["gain"][0], masking.gain, reps.gain,
-                                                    reps.se_log["gain"]),
-                  masking_s=basic_interval(masking.s, masking.s, reps.s),
-                  masking_b=basic_interval(masking.b, masking.b, reps.b))
-        bands["masking"] = _band(masking(BAND_MASK_NORM), reps.masking_band)
+        iv.update({f"masking_{k}": interval(f"masking_{k}", v, v, getattr(reps, k))
+                   for k, v in (("gain", masking.gain), ("s", masking.s), ("b", masking.b))})
+        bands["masking"] = _band("masking_band", masking(BAND_MASK_NORM), reps.masking_band)
         est = masking(MASK_NORM_POINTS)
         iv["masking_threshold_norm"] = {"mask_norm": MASK_NORM_POINTS.tolist(), "estimate": est.tolist(),
-                                        **basic_interval(est, est, reps.masking_points)}
+                                        **interval("masking_threshold_norm", est, est, reps.masking_points)}
     beta_corrected = None
     if beta_ml is not None:
-        iv["beta"] = basic_interval(beta_ml, beta_sim, reps.beta)
+        iv["beta"] = interval("beta", beta_ml, beta_sim, reps.beta)
         beta_corrected = float(beta_ml * math.exp(-iv["beta"]["bias_log"]))
         info.update(beta_simulated=beta_sim, bias_ratio=float(math.exp(iv["beta"]["bias_log"])))
     failed = int(np.sum(~np.isfinite(reps.csf).all(axis=1) | ~np.isfinite(reps.beta)
@@ -442,6 +441,14 @@ def _one_minus(interval: dict) -> dict:
     return out
 
 
-def _band(estimate: np.ndarray, replicates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    iv = basic_interval(estimate, estimate, replicates)
+def interval(name: str, estimate, simulated, replicates) -> dict:
+    """The 95 % interval of quantity ``name`` by its method in :data:`INTERVAL_METHODS`."""
+    method = INTERVAL_METHODS[name]
+    if method == "basic":
+        return basic_interval(estimate, simulated, replicates)
+    return percentile_interval(estimate, simulated, replicates)
+
+
+def _band(name: str, estimate: np.ndarray, replicates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    iv = interval(name, estimate, estimate, replicates)
     return np.asarray(iv["lower"]), np.asarray(iv["upper"])

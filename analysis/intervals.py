@@ -83,10 +83,14 @@ def basic_interval(estimate, simulated, replicates, *, level: float = 0.95) -> d
 def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95, bias_corrected: bool = False) -> dict:
     """Percentile interval (optionally bias-corrected, "BC") of a positive quantity, shifted to the estimate.
 
-    The quantiles of ``log q*`` (at ``a`` and ``1 - a``; BC: at ``Phi(2 z0 +- z)`` with
-    ``z0 = Phi^-1(P(q* < q_sim))``), moved by ``log q_hat - log q_sim``.  For a bias that is a pure
-    shift in log units, BC equals :func:`basic_interval`; it differs where the replicates' spread is
-    skewed, e.g. near a bound.  Used by the coverage benchmark to compare the methods.
+    The quantiles of ``ln q*`` (at ``a`` and ``1 - a``; BC: at ``Phi(2 z0 +- z)`` with
+    ``z0 = Phi^-1(P(q* < q_sim))``), moved by ``ln q_hat - ln q_sim`` (0 where the replicates were
+    simulated at the estimate).  It keeps the skew of the replicates where :func:`basic_interval`
+    mirrors it: near a bound of the quantity's range (a masking curve that cannot fall below 1) the
+    replicates pile up against the bound with a tail away from it, and the mirrored interval points
+    away from the truth.  For a bias that is a pure shift in log units, BC equals the basic interval.
+
+    Returns the keys of :func:`basic_interval` (``bias_log`` is the mean of ``ln q* - ln q_sim``).
     """
     from scipy.stats import norm
 
@@ -94,28 +98,30 @@ def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95,
     sim = np.atleast_1d(np.asarray(simulated, float))
     rep = np.asarray(replicates, float).reshape(-1, est.size)
     a = (1.0 - level) / 2.0
-    lower, upper = [], []
+    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
     for j in range(est.size):
         r = rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]
         if r.size < 10:
-            lower.append(np.nan), upper.append(np.nan)
+            for k in out:
+                out[k].append(float("nan") if k != "n" else int(r.size))
             continue
-        d = np.log(r)
+        d = np.log(r) - math.log(sim[j])
         p_lo, p_hi = a, 1.0 - a
         if bias_corrected:
-            frac = np.clip(np.mean(d < math.log(sim[j])) + 0.5 * np.mean(d == math.log(sim[j])), 0.5 / d.size,
-                           1 - 0.5 / d.size)
+            frac = np.clip(np.mean(d < 0) + 0.5 * np.mean(d == 0), 0.5 / d.size, 1 - 0.5 / d.size)
             z0 = norm.ppf(frac)
             p_lo, p_hi = norm.cdf(2 * z0 + norm.ppf(a)), norm.cdf(2 * z0 + norm.ppf(1 - a))
         q_lo, q_hi = np.quantile(d, [p_lo, p_hi])
-        shift = math.log(est[j]) - math.log(sim[j])
-        lower.append(float(math.exp(q_lo + shift)))
-        upper.append(float(math.exp(q_hi + shift)))
+        lower, upper = est[j] * math.exp(q_lo), est[j] * math.exp(q_hi)
+        out["lower"].append(float(lower))
+        out["upper"].append(float(upper))
+        out["lower_mc_se"].append(float(lower * _order_stat_se(d, p_lo)))
+        out["upper_mc_se"].append(float(upper * _order_stat_se(d, p_hi)))
+        out["bias_log"].append(float(np.mean(d)))
+        out["n"].append(int(d.size))
     if np.ndim(estimate) == 0:
-        return {"lower": lower[0], "upper": upper[0]}
-    return {"lower": lower, "upper": upper}
-
-
+        return {k: v[0] for k, v in out.items()}
+    return out
 
 
 def studentized_interval(estimate, estimate_se, simulated, replicates, replicate_se, *, level: float = 0.95) -> dict:

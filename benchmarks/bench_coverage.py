@@ -78,24 +78,36 @@ def one_panel(job) -> dict:
         t = true_values[name]
         out[name] = {"covered": bool(lo <= t <= hi), "width": (hi - lo) / t, "mc_se": max(se_lo, se_hi) / t,
                      "below": bool(t < lo), "above": bool(t > hi)}
-    # The same replicates read as basic, percentile and bias-corrected percentile intervals (method comparison).
-    from analysis.intervals import basic_interval, percentile_interval
+    # The same replicates read by every interval method (the comparison that chose analysis.bootstrap.INTERVAL_METHODS).
+    from analysis.fit_se import csf_log_se, masking_log_se
+    from analysis.intervals import basic_interval, percentile_interval, studentized_interval
 
     reps, m = res.bootstrap.replicates, res.model
-    triples = {**{f"csf at {fk:g} cpd": (float(m.csf(fk)), float(m.csf(fk)), reps.csf[:, j]) for j, fk in enumerate(f)},
-               **{f"masking at c~ = {c:.2f}": (float(m.masking(c)), float(m.masking(c)), reps.masking_points[:, j])
+    c_se = csf_log_se([[m.csf.a, m.csf.f0, m.csf.p]], res.csf.frequency_cpd, res.csf.log10_sensitivity[None],
+                      res.csf.se[None], at_cpd=f, peak_cpd=[m.csf.peak_cpd()])
+    m_se = masking_log_se([[m.masking.gain, m.masking.s, m.masking.b]], res.masking.mask_norm[None],
+                          res.masking.log10_threshold_norm[None], res.masking.se[None],
+                          at_mask_norm=np.array(mt["mask_norm"]))
+    # name: (estimate, simulated value, replicates, SE of the estimate's log, SEs of the replicates' logs)
+    triples = {**{f"csf at {fk:g} cpd": (float(m.csf(fk)), float(m.csf(fk)), reps.csf[:, j], c_se["csf"][0, j],
+                                         reps.se_log["csf"][:, j]) for j, fk in enumerate(f)},
+               **{f"masking at c~ = {c:.2f}": (float(m.masking(c)), float(m.masking(c)), reps.masking_points[:, j],
+                                               m_se["points"][0, j], reps.se_log["masking_points"][:, j])
                   for j, c in enumerate(mt["mask_norm"])},
-               "csf peak sensitivity": (float(m.csf(m.csf.peak_cpd())),) * 2 + (reps.peak_sensitivity,),
-               "csf peak frequency": (m.csf.peak_cpd(),) * 2 + (reps.peak_cpd,),
-               "masking gain k1*k2^s": (m.masking.gain,) * 2 + (reps.gain,),
-               "beta": (res.slope.beta, res.bootstrap.beta_simulated, reps.beta)}
-    for name, (est, sim, rep) in triples.items():
+               "csf peak sensitivity": (float(m.csf(m.csf.peak_cpd())),) * 2 + (
+                   reps.peak_sensitivity, c_se["peak_sensitivity"][0], reps.se_log["peak_sensitivity"]),
+               "csf peak frequency": (m.csf.peak_cpd(),) * 2 + (reps.peak_cpd, c_se["peak_cpd"][0],
+                                                                reps.se_log["peak_cpd"]),
+               "masking gain k1*k2^s": (m.masking.gain,) * 2 + (reps.gain, m_se["gain"][0], reps.se_log["gain"]),
+               "beta": (res.slope.beta, res.bootstrap.beta_simulated, reps.beta, np.nan, None)}
+    for name, (est, sim, rep, se, rep_se) in triples.items():
         t = true_values[name]
-        for method, bc in (("percentile", False), ("bc", True)):
-            iv = percentile_interval(est, sim, rep, bias_corrected=bc)
-            out[name][method] = bool(iv["lower"] <= t <= iv["upper"])
-        iv = basic_interval(est, sim, rep)
-        out[name]["basic"] = bool(iv["lower"] <= t <= iv["upper"])
+        ivs = {"basic": basic_interval(est, sim, rep), "percentile": percentile_interval(est, sim, rep),
+               "bc": percentile_interval(est, sim, rep, bias_corrected=True)}
+        if rep_se is not None:
+            ivs["studentized"] = studentized_interval(est, se, sim, rep, rep_se)
+        for method, one in ivs.items():
+            out[name][method] = bool(one["lower"] <= t <= one["upper"])
     return {"panel": k, "quantities": out, "seconds": time.perf_counter() - start,
             "beta_estimate": res.model.psychometric.beta}
 
@@ -130,13 +142,17 @@ def report(results: list[dict], *, truth: str, participants: int, sessions: int,
                      f"{100 * np.median([x['mc_se'] for x in q]):6.2f}%  {verdict}")
     from analysis.bootstrap import INTERVAL_METHODS
 
-    lines.append("the reported interval is studentized (bootstrap-t) for " + ", ".join(
-        k for k, v in INTERVAL_METHODS.items() if v == "studentized") + "; basic for the others (analysis.bootstrap)")
-    lines.append("the same replicates as other intervals (coverage %): basic / percentile / bias-corrected percentile (BC)")
-    lines.append("  " + "; ".join(f"{name} {100 * np.mean([r['quantities'][name]['basic'] for r in results]):.0f}"
-                                  f"/{100 * np.mean([r['quantities'][name]['percentile'] for r in results]):.0f}"
-                                  f"/{100 * np.mean([r['quantities'][name]['bc'] for r in results]):.0f}"
-                                  for name in names))
+    lines.append("reported intervals (analysis.bootstrap.INTERVAL_METHODS): percentile for " + ", ".join(
+        k for k, v in INTERVAL_METHODS.items() if v == "percentile") + "; basic for the others")
+    lines.append("the same replicates read by each method, coverage %: basic / percentile / bias-corrected "
+                 "percentile (BC) / studentized (bootstrap-t, delta-method SEs; - where not defined)")
+
+    def pct(name, method):
+        q = [r["quantities"][name].get(method) for r in results]
+        return "-" if any(v is None for v in q) else f"{100 * np.mean(q):.0f}"
+
+    for name in names:
+        lines.append(f"  {name:24s} " + " / ".join(pct(name, m) for m in ("basic", "percentile", "bc", "studentized")))
     load = os.getloadavg()
     lines.append("width: median (upper - lower) / truth; MC err: median Monte Carlo SE of the farther bound / truth; "
                  "miss lo/hi: truth below / above the interval")
@@ -150,23 +166,35 @@ def run(*, panels: int, participants: int, sessions: int, truth: str, processes:
         first: int = 0, json_path: str | None = None) -> str:
     jobs = [(first + k, truth, participants, sessions, replicates) for k in range(panels)]
     start = time.perf_counter()
-    if processes == 1:
-        results = [one_panel(j) for j in jobs]
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+    # Each panel's result is appended to the JSON-lines file as it arrives (a long run can be watched or read after
+    # a crash: ``--report-only FILE``).
+    sink = open(json_path, "a") if json_path else None
+    results = []
 
-        with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = []
-            for r in pool.map(one_panel, jobs):
-                results.append(r)
-                if len(results) % 10 == 0:
-                    print(f"  {len(results)}/{len(jobs)} panels, {time.perf_counter() - start:.0f} s", file=sys.stderr,
-                          flush=True)
-    if json_path:
-        import json
+    def arrived(r):
+        results.append(r)
+        if sink:
+            import json
 
-        Path(json_path).write_text(json.dumps(results, indent=1) + "\n")
+            sink.write(json.dumps(r) + "\n")
+            sink.flush()
+        if len(results) % 10 == 0:
+            print(f"  {len(results)}/{len(jobs)} panels, {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+
+    try:
+        if processes == 1:
+            for j in jobs:
+                arrived(one_panel(j))
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+                for r in pool.map(one_panel, jobs):
+                    arrived(r)
+    finally:
+        if sink:
+            sink.close()
     return report(results, truth=truth, participants=participants, sessions=sessions, replicates=replicates,
                   seconds=time.perf_counter() - start, processes=processes)
 
@@ -182,8 +210,18 @@ def main(argv=None) -> None:
     p.add_argument("--processes", type=int, default=2)
     p.add_argument("--replicates", type=int, default=DEFAULT_REPLICATES)
     p.add_argument("--first", type=int, default=0, help="index of the first panel (its seeds)")
-    p.add_argument("--json", default=None, help="also write every panel's result to this JSON file")
+    p.add_argument("--json", default=None, help="also append every panel's result to this JSON-lines file")
+    p.add_argument("--report-only", default=None, metavar="FILE",
+                   help="print the report of the panels already in this JSON-lines file, and run none")
     args = p.parse_args([] if argv is None else argv)  # benchmarks/run.py calls main() with the defaults
+    if args.report_only:
+        import json
+
+        results = [json.loads(line) for line in Path(args.report_only).read_text().splitlines() if line.strip()]
+        print(report(results, truth=args.truth, participants=args.participants, sessions=args.sessions,
+                     replicates=args.replicates, seconds=sum(r["seconds"] for r in results) / max(1, args.processes),
+                     processes=args.processes))
+        return
     print(run(panels=args.panels, participants=args.participants, sessions=args.sessions, truth=args.truth,
               processes=args.processes, replicates=args.replicates, first=args.first, json_path=args.json), flush=True)
 

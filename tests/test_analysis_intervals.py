@@ -117,3 +117,25 @@ def test_studentized_interval_edge_cases():
     vec = studentized_interval([2.0, 3.0], [0.05, 0.05], [2.0, 3.0], np.stack([rep, rep * 1.5], 1),
                                np.full((50, 2), 0.05))
     assert len(vec["lower"]) == 2
+
+
+def test_percentile_interval_keeps_the_skew_and_bc_equals_basic_for_a_shift():
+    from analysis.intervals import percentile_interval
+
+    rng = np.random.default_rng(2)
+    # Replicates piled against a bound with a tail away from it (ln q* - ln q_sim = |z| 0.1 >= 0): the percentile
+    # interval lies on the tail's side of the estimate, the basic one mirrors it to the other side.
+    d = np.abs(rng.standard_normal(4000)) * 0.1
+    pct = percentile_interval(2.0, 2.0, 2.0 * np.exp(d))
+    lo, hi = np.quantile(d, [0.025, 0.975])  # the definition: the replicates' own quantiles
+    assert math.isclose(pct["lower"], 2.0 * math.exp(lo)) and math.isclose(pct["upper"], 2.0 * math.exp(hi))
+    basic = basic_interval(2.0, 2.0, 2.0 * np.exp(d))
+    assert pct["lower"] >= 2.0 and basic["upper"] <= 2.0 * math.exp(1e-12)
+    assert pct["n"] == 4000 and pct["lower_mc_se"] > 0 and math.isclose(pct["bias_log"], float(np.mean(d)))
+    # A pure shift (a bias b = 0.05 in log units on a normal spread sigma = 0.1): BC reads the quantiles at
+    # Phi(2 z0 -+ 1.96) with z0 = -b / sigma, i.e. -b -+ 1.96 sigma: the basic interval (Efron & Tibshirani 1993,
+    # ch. 14), to the Monte Carlo error of the 0.15 % quantile of 40,000 replicates.
+    z = rng.standard_normal(40_000) * 0.1 + 0.05
+    bc = percentile_interval(3.0, 2.0, 2.0 * np.exp(z), bias_corrected=True)
+    ref = basic_interval(3.0, 2.0, 2.0 * np.exp(z))
+    assert math.isclose(bc["lower"], ref["lower"], rel_tol=0.01) and math.isclose(bc["upper"], ref["upper"], rel_tol=0.01)
