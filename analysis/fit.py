@@ -11,7 +11,10 @@ Steps (paper §3.3):
    participant's own fit, or the pooled fit for the pooled data), Eq. (7) fitted
    (:mod:`analysis.masking_fit`).  The thresholds are the target pair's: the masking stimulus is
    built so that every other pair the displacement changes changes less (the logs'
-   ``neighbour_contrast_ratio`` < 1, checked here and reported);
+   ``neighbour_contrast_ratio`` < 1, checked here and reported).  With masking at several
+   frequencies (the preliminary check of §3.3.2, ``protocols/masking-frequencies.toml``) each
+   condition is normalised by the CSF at its own frequency, Eq. (7) is also fitted per frequency,
+   and an F test says whether the normalised curves agree (:mod:`analysis.masking_frequencies`);
 4. β: one joint maximum-likelihood fit over all non-dummy trials of both tasks
    (:mod:`analysis.slope_fit`);
 5. intervals: a parametric bootstrap of the whole experiment (:mod:`analysis.bootstrap`): every
@@ -37,6 +40,7 @@ from jnd.perception import Masking, PerceptualModel, Psychometric
 from .csf_fit import CSFFit, csf_points, fit_csf, pooled_points
 from .logs import Folder, LogError, read_folder
 from .masking_fit import MaskingFit, fit_masking, masking_points, normalise_with, pooled_masking_points
+from .masking_frequencies import MaskingFrequencies, compare_frequencies
 from . import bootstrap as boot
 from .defaults import DEFAULT_REPLICATES
 from .slope_fit import SlopeFit, Staircase, fit_slope
@@ -90,6 +94,8 @@ class FitResult:
     masking_pair: dict = field(default_factory=dict)
     folder: Folder | None = None
     warnings: tuple = ()
+    #: Masking at several frequencies: the per-frequency fits and whether they agree (None otherwise).
+    masking_frequencies: MaskingFrequencies | None = None
 
     def ci(self, name: str) -> tuple[float, float] | None:
         """95 % interval of a quantity (``csf_a``, ``csf_peak_sensitivity``, ``masking_gain``, ``beta``, ...)."""
@@ -135,6 +141,8 @@ class FitResult:
             "masking_fitted": self.masking is not None,
             "warnings": list(self.warnings),
         }
+        if self.masking_frequencies is not None:
+            out["masking_frequencies"] = self.masking_frequencies.to_dict()
         if self.slope is not None:
             info = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.slope_info.items()}
             out["psychometric"].update(info, gamma=self.slope.gamma, lapse=self.slope.lapse,
@@ -235,7 +243,8 @@ def fit_folder(data_dir, options: FitOptions = FitOptions()) -> FitResult:
 def fit_logs(folder: Folder, options: FitOptions = FitOptions()) -> FitResult:
     """:func:`fit_folder` on logs already read (:class:`analysis.logs.Folder`), e.g. simulated in memory."""
     thresholds = all_thresholds(folder.logs)
-    cpts, csf, _, masking = _fit_pooled(thresholds)
+    cpts, csf, pooled_mpts, masking = _fit_pooled(thresholds)
+    by_frequency = compare_frequencies(pooled_masking_points(pooled_mpts)) if len(pooled_mpts) else None
 
     # Per participant: own CSF, and own masking normalised by it.
     csf_by_p, masking_by_p = {}, {}
@@ -298,6 +307,8 @@ def fit_logs(folder: Folder, options: FitOptions = FitOptions()) -> FitResult:
     if intervals is not None and intervals.info["replicates_failed"]:
         warnings.append(f"{intervals.info['replicates_failed']} of {options.n_boot} simulated experiments could not "
                         "be fitted; the intervals rest on the others")
+    if by_frequency is not None and not by_frequency.agree:
+        warnings.append(f"{by_frequency.verdict}: the pooled [masking] curve averages over them")
     pair = masking_threshold_pair(folder)
     if pair.get("trials_not_dominated"):
         warnings.append(f"{pair['trials_not_dominated']} masking trial(s) changed another face pair more than the target "
@@ -306,7 +317,7 @@ def fit_logs(folder: Folder, options: FitOptions = FitOptions()) -> FitResult:
     return FitResult(model=model, csf=csf, csf_by_participant=csf_by_p, masking=masking,
                      masking_by_participant=masking_by_p, slope=slope, slope_info=slope_info, thresholds=thresholds,
                      csf_points=cpts, masking_points=own, bootstrap=intervals, masking_pair=pair, folder=folder,
-                     warnings=tuple(warnings))
+                     warnings=tuple(warnings), masking_frequencies=by_frequency)
 
 
 def masking_threshold_pair(folder: Folder) -> dict:

@@ -410,10 +410,13 @@ METADATA_KEYS: tuple[Key, ...] = (
     _k("view", "object", "The camera and how it rotates", ("rating",)),
     _k("integrity", "object", "SHA-256 of the metadata and of the TSV's first tsv_bytes bytes (check_integrity)", read=True),
 )
-#: Optional keys: the CSF threshold that scaled a masking session's mask contrasts.
+#: Optional keys: the CSF threshold(s) that scaled a masking session's mask contrasts (one stimulus frequency: the
+#: object; several, the preliminary check of section 3.3.2: the array, one object per frequency).
 OPTIONAL_METADATA_KEYS: tuple[Key, ...] = (
     _k("csf_threshold_at_stimulus", "object", "masking: the CSF threshold at the stimulus frequency, and where from",
        ("yesno",)),
+    _k("csf_thresholds_at_stimulus", "array", "masking at several frequencies: the CSF threshold at each (with its "
+       "frequency_cpd), and where from", ("yesno",)),
 )
 STATES = ("running", "aborted", "completed")
 _JSON_TYPES = {"int": int, "number": (int, float), "str": str, "bool": bool, "object": dict, "array": list,

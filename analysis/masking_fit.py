@@ -40,6 +40,10 @@ class MaskingFit:
     se: np.ndarray
     rms_residual: float
     at_bound: tuple = ()  # parameters (gain, s, b) whose fit ended on the search box
+    #: Standard error of ``ln gain`` from the linearised fit (``sigma^2 (J^T J)^-1``, ``sigma^2`` from the weighted
+    #: residuals over ``n - 3`` degrees of freedom); NaN with no residual degrees of freedom, a singular
+    #: Jacobian or a parameter on its bound.
+    ln_gain_se: float = float("nan")
 
 
 def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K2,
@@ -75,11 +79,28 @@ def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K
     at_bound = tuple(name for name, active in zip(("gain", "s", "b"), best.active_mask) if active != 0)
     return MaskingFit(masking=masking, gain=float(g), mask_norm=c, log10_threshold_norm=y,
                       se=np.asarray(se if se is not None else np.full_like(y, np.nan), float),
-                      rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound)
+                      rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound,
+                      ln_gain_se=_ln_gain_se(best, y.size) if not at_bound else float("nan"))
+
+
+def _ln_gain_se(res, n: int) -> float:
+    """SE of ``theta[0] = ln gain`` of a ``least_squares`` result (:attr:`MaskingFit.ln_gain_se`)."""
+    dof = n - res.x.size
+    if dof < 1:
+        return float("nan")
+    jtj = res.jac.T @ res.jac
+    if not np.all(np.isfinite(jtj)) or np.linalg.cond(jtj) > 1e12:
+        return float("nan")
+    var = 2.0 * res.cost / dof * np.linalg.inv(jtj)[0, 0]
+    return float(np.sqrt(var)) if var > 0 else float("nan")
 
 
 def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:
     """Per participant x mask condition: mean normalised mask contrast and log10 normalised threshold.
+
+    Each staircase is normalised by the CSF at its own (achieved) frequency, so conditions at several
+    frequencies (the preliminary check, ``protocols/masking-frequencies.toml``) are each normalised by
+    theirs; ``frequency_cpd`` is the condition's mean achieved frequency.
 
     Parameters
     ----------
@@ -90,24 +111,26 @@ def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:
     """
     t = thresholds[(thresholds["task"] == "masking") & (~thresholds["dummy"].astype(bool))].copy()
     if t.empty:
-        return pd.DataFrame(columns=["participant", "condition", "mask_norm", "log10_threshold_norm", "se", "n"])
+        return pd.DataFrame(columns=["participant", "condition", "mask_norm", "log10_threshold_norm", "se", "n",
+                                     "frequency_cpd"])
     sens = np.array([float(csf_of(p)(f)) for p, f in zip(t["participant"], t["frequency_cpd"])])
     t["log10_mask_norm"] = np.log10(t["mask_contrast"].to_numpy() * sens)
     t["log10_threshold_norm"] = t["log10_threshold"].to_numpy() + np.log10(sens)
     g = t.groupby(["participant", "condition"], sort=True)
     out = g.agg(log10_mask_norm=("log10_mask_norm", "mean"), log10_threshold_norm=("log10_threshold_norm", "mean"),
                 sd=("log10_threshold_norm", "std"), n=("log10_threshold_norm", "size"),
-                quest_sd=("log10_threshold_sd", "mean")).reset_index()
+                quest_sd=("log10_threshold_sd", "mean"), frequency_cpd=("frequency_cpd", "mean")).reset_index()
     out["se"] = np.where(out["n"] > 1, out["sd"] / np.sqrt(out["n"]), out["quest_sd"])
     out["mask_norm"] = 10 ** out["log10_mask_norm"]
     return out.drop(columns=["quest_sd", "log10_mask_norm"])
 
 
 def pooled_masking_points(points: pd.DataFrame) -> pd.DataFrame:
+    """Per mask condition, over participants: mean normalised mask, log10 normalised threshold, its SE, frequency."""
     g = points.assign(log10_mask_norm=np.log10(points["mask_norm"])).groupby("condition", sort=True)
     out = g.agg(log10_mask_norm=("log10_mask_norm", "mean"), log10_threshold_norm=("log10_threshold_norm", "mean"),
                 sd=("log10_threshold_norm", "std"), n=("log10_threshold_norm", "size"),
-                se_within=("se", "mean")).reset_index()
+                se_within=("se", "mean"), frequency_cpd=("frequency_cpd", "mean")).reset_index()
     out["se"] = np.where(out["n"] > 1, out["sd"] / np.sqrt(out["n"]), out["se_within"])
     out["mask_norm"] = 10 ** out["log10_mask_norm"]
     return out.drop(columns=["se_within", "log10_mask_norm"]).sort_values("mask_norm").reset_index(drop=True)

@@ -4,8 +4,9 @@ The model sections are written by :func:`jnd.params.model_to_toml` (one format, 
 ``[provenance]`` table records where the numbers came from: data files and counts, the options,
 the 95 % intervals of the parametric bootstrap (:mod:`analysis.bootstrap`) with the Monte Carlo
 error of every bound (``ci95_mc_se``, the CSF at each measured frequency in
-``[provenance.csf_sensitivity]``), the slope's bias correction, and which face pair the masking
-thresholds belong to.
+``[provenance.csf_sensitivity]``), the slope's bias correction, which face pair the masking
+thresholds belong to, and with masking at several frequencies the per-frequency fits and their
+agreement test (``[provenance.masking_frequencies]``, :mod:`analysis.masking_frequencies`).
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ def params_toml(result: FitResult, *, data_dir: str, options: FitOptions) -> str
         "masking_k2_fixed": result.model.masking.k2,
         "masking_note": "only k1*k2**s is identifiable; k2 is fixed at the paper's value and k1 = gain / k2**s",
         "masking_threshold_pair": result.masking_pair or None,
+        "masking_frequencies": result.masking_frequencies.to_dict() if result.masking_frequencies else None,
         "bootstrap_replicates": int(options.n_boot),
         "bootstrap_seed": int(options.seed),
         "bootstrap": intervals.get("bootstrap"),

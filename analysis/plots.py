@@ -75,6 +75,36 @@ def fig_masking(result: FitResult) -> Figure:
     return fig
 
 
+def fig_masking_frequencies(result: FitResult) -> Figure:
+    """The preliminary check of §3.3.2: normalised threshold against normalised mask, one colour per frequency.
+
+    Pooled points (normalised by the CSF at each frequency) with their SE, each frequency's own
+    Eq. (7) fit (dashed) and the common curve (black); the title gives the F test
+    (:mod:`analysis.masking_frequencies`).
+    """
+    mf = result.masking_frequencies
+    fig = Figure(figsize=(5.8, 4.4), layout="constrained")
+    ax = fig.subplots()
+    c = np.linspace(0.05, 4.5, 200)
+    for k, curve in enumerate(mf.curves):
+        m = curve.fit
+        y = 10**m.log10_threshold_norm
+        colour = f"C{k}"
+        ax.errorbar(m.mask_norm, y, yerr=[y * (1 - 10 ** -m.se), y * (10**m.se - 1)], fmt="o", color=colour, ms=4,
+                    capsize=2, label=f"{curve.frequency_cpd:g} cpd: k1·k2^s = {m.gain:.3f}")
+        ax.plot(c, m.masking(c), "--", color=colour, lw=1)
+    ax.plot(c, mf.common.masking(c), "k-", lw=1.5, label=f"common: k1·k2^s = {mf.common.gain:.3f}")
+    ax.set_title(f"{'agree' if mf.agree else 'differ'}: F({mf.df_num}, {mf.df_den}) = {mf.f_statistic:.2f}, "
+                 f"p = {mf.p_value:.3g}", fontsize=9)
+    ax.set_xlim(0, 4.5)
+    ax.set_ylim(0, None)
+    ax.set_xlabel("normalized mask contrast")
+    ax.set_ylabel("normalized threshold")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
 def fig_psychometric(result: FitResult) -> Figure:
     """Proportion of "yes" against log10 contrast relative to each condition's fitted threshold."""
     fig = Figure(figsize=(5.5, 4.2), layout="constrained")
@@ -114,8 +144,11 @@ def fig_psychometric(result: FitResult) -> Figure:
 
 
 def all_figures(result: FitResult) -> dict[str, Figure]:
-    """``{"fig5_csf": ..., "fig7_masking": ..., "psychometric": ...}``."""
+    """``{"fig5_csf": ..., "fig7_masking": ..., "psychometric": ...}``, and ``"masking_frequencies"`` with masking
+    at several frequencies."""
     figs = {"fig5_csf": fig_csf(result), "psychometric": fig_psychometric(result)}
     if result.masking is not None:
         figs["fig7_masking"] = fig_masking(result)
+    if result.masking_frequencies is not None:
+        figs["masking_frequencies"] = fig_masking_frequencies(result)
     return figs

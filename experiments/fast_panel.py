@@ -46,7 +46,7 @@ from .design import STREAM_OBSERVER, STREAM_ORDER, randomisation_key, rng_for, t
 from .ids import check_participant
 from .observers import SimulatedObserver
 from .protocol import CsfProtocol, MaskingProtocol, load_protocol
-from .yesno import StimulusFactory, plan_conditions, snap_to_grid
+from .yesno import StimulusFactory, csf_threshold_metadata, masking_csf_thresholds, plan_conditions, snap_to_grid
 
 
 def _csf_threshold_of(csf_sessions: list[dict], frequency_cpd: float) -> dict:
@@ -68,9 +68,10 @@ def _csf_threshold_of(csf_sessions: list[dict], frequency_cpd: float) -> dict:
 
 
 def run_session_fast(protocol, *, participant: str, session: int, seed: int, observer: SimulatedObserver,
-                     csf_threshold: dict | None = None, preflight_cache: dict | None = None):
+                     csf_thresholds: dict | None = None, preflight_cache: dict | None = None):
     """One Yes/No session in memory (module docstring).
 
+    ``csf_thresholds``: masking, ``{frequency_cpd: threshold}`` (:func:`experiments.yesno.plan_conditions`).
     ``preflight_cache``: a dict reused across sessions: the preflight of the same conditions (a pure
     function of them) is then built once.
 
@@ -83,7 +84,7 @@ def run_session_fast(protocol, *, participant: str, session: int, seed: int, obs
     """
     p = protocol
     key = randomisation_key(protocol_sha256=p.sha256, task=p.task, participant=participant, session=session)
-    plans = plan_conditions(p, csf_threshold=csf_threshold)
+    plans = plan_conditions(p, csf_thresholds=csf_thresholds)
     schedule = yesno_schedule([c.id for c in plans], [c.dummy for c in plans], [c.n_trials for c in plans],
                               order=p.session.order, rng=rng_for(key, seed, STREAM_ORDER))
     factory = StimulusFactory(p, p.display.display(), viewport_px=p.simulation.viewport_px,
@@ -118,8 +119,7 @@ def run_session_fast(protocol, *, participant: str, session: int, seed: int, obs
                "completed": True, "state": "completed", "n_trials_logged": len(rows), "seed": seed,
                "randomisation_key": key, "quest": p.quest.to_dict(), "conditions": [c.to_dict() for c in plans],
                "observer": observer.to_dict(), "fast_panel": True}
-    if csf_threshold is not None:
-        sidecar["csf_threshold_at_stimulus"] = csf_threshold
+    sidecar.update(csf_threshold_metadata(csf_thresholds))
     name = f"sub-{participant}_ses-{session}_task-{p.task}_beh.tsv"
     log = SessionLog(tsv=Path(f"<fast panel>/sub-{participant}/ses-{session}/{name}"), participant=participant,
                      session=str(session), task=p.task, sidecar=sidecar, trials=trials)
@@ -167,11 +167,12 @@ def fast_panel(protocols, *, participants=5, sessions: int | None = None, seed: 
                 threshold = None
                 if isinstance(protocol, MaskingProtocol):
                     st = protocol.stimulus
-                    threshold = (_csf_threshold_of(csf_sessions.get(st.csf_task, []), st.frequency_cpd)
-                                 if st.csf_threshold_source == "participant" else
-                                 model_csf_threshold(model, st.frequency_cpd))
+                    own = csf_sessions.get(st.csf_task, [])
+                    threshold = masking_csf_thresholds(protocol, (lambda f: _csf_threshold_of(own, f))
+                                                       if st.csf_threshold_source == "participant" else
+                                                       (lambda f: model_csf_threshold(model, f)))
                 log, thresholds = run_session_fast(protocol, participant=participant, session=s, seed=seed,
-                                                   observer=observer, csf_threshold=threshold,
+                                                   observer=observer, csf_thresholds=threshold,
                                                    preflight_cache=preflight_cache)
                 logs.append(log)
                 if isinstance(protocol, CsfProtocol):

@@ -11,7 +11,8 @@ One trial::
 
 Conditions.  CSF: one per ``[[conditions]]`` frequency, ``t_guess`` from the protocol.  Masking: the
 protocol lists normalised mask contrasts ``c~`` and ``t_guess_norm``; with the CSF threshold
-``T_csf`` at the stimulus frequency (:mod:`experiments.csf_threshold`) the mask contrast is
+``T_csf`` at the condition's frequency (:mod:`experiments.csf_threshold`; the stimulus frequency, or the
+condition's own in the preliminary check at several frequencies) the mask contrast is
 ``c~ * T_csf`` and ``t_guess = t_guess_norm + log10(T_csf)``.  The resolved conditions are written to
 the sidecar at the start and read back from it on resume (a CSF session added meanwhile does not
 change a running masking session).
@@ -122,8 +123,13 @@ class ConditionPlan:
             raise LogError(f"{source}: a 'conditions' entry is incomplete ({exc!r})") from None
 
 
-def plan_conditions(protocol, *, csf_threshold: dict | None = None) -> list[ConditionPlan]:
-    """The conditions of a session (module docstring); masking needs ``csf_threshold`` (``value`` in it)."""
+def plan_conditions(protocol, *, csf_thresholds: dict | None = None) -> list[ConditionPlan]:
+    """The conditions of a session (module docstring).
+
+    Masking needs ``csf_thresholds``: ``{frequency_cpd: threshold}`` with a threshold dict (its
+    ``value``, linear contrast) at each of the protocol's frequencies (:func:`masking_csf_thresholds`);
+    each condition is scaled by the CSF threshold at its own frequency.
+    """
     ids = protocol.condition_ids
     out = []
     if isinstance(protocol, CsfProtocol):
@@ -131,12 +137,32 @@ def plan_conditions(protocol, *, csf_threshold: dict | None = None) -> list[Cond
             out.append(ConditionPlan(cid, c.dummy, c.frequency_cpd, None, None, c.t_guess, None,
                                      protocol.n_trials_of(c), protocol.quest.max_contrast))
         return out
-    t_csf = float(csf_threshold["value"])
     for cid, c in zip(ids, protocol.conditions):
-        out.append(ConditionPlan(cid, c.dummy, protocol.stimulus.frequency_cpd, c.mask_contrast_norm * t_csf,
+        f = protocol.frequency_of(c)
+        t_csf = float(csf_thresholds[f]["value"])
+        out.append(ConditionPlan(cid, c.dummy, f, c.mask_contrast_norm * t_csf,
                                  c.mask_contrast_norm, c.t_guess_norm + math.log10(t_csf), c.t_guess_norm,
                                  protocol.n_trials_of(c), protocol.quest.max_contrast))
     return out
+
+
+def masking_csf_thresholds(protocol, threshold_at) -> dict[float, dict]:
+    """``{frequency_cpd: threshold_at(frequency_cpd)}`` over the masking protocol's distinct frequencies."""
+    return {f: threshold_at(f) for f in protocol.frequencies_cpd}
+
+
+def csf_threshold_metadata(csf_thresholds: dict | None) -> dict:
+    """The sidecar's record of the CSF thresholds that scaled the mask contrasts.
+
+    One frequency (the paper's protocol): ``{"csf_threshold_at_stimulus": {...}}``, as before;
+    several (the preliminary check): ``{"csf_thresholds_at_stimulus": [{...}, ...]}``, one entry per
+    frequency, ascending (each has its ``frequency_cpd``).
+    """
+    if not csf_thresholds:
+        return {}
+    if len(csf_thresholds) == 1:
+        return {"csf_threshold_at_stimulus": next(iter(csf_thresholds.values()))}
+    return {"csf_thresholds_at_stimulus": [csf_thresholds[f] for f in sorted(csf_thresholds)]}
 
 
 def compact_extent_deg(display, frequency_cpd: float, extent_deg: float) -> float:
@@ -523,8 +549,8 @@ class YesNoTrial:
 
 
 def session_conditions(ctx) -> tuple[list[ConditionPlan], dict | None]:
-    """The conditions of the session and the CSF threshold that scaled them (masking): from the sidecar when
-    resuming (a CSF session added meanwhile does not change them), else from the protocol."""
+    """The conditions of the session and the CSF thresholds that scaled them (masking: ``{frequency_cpd: threshold}``):
+    from the sidecar when resuming (a CSF session added meanwhile does not change them), else from the protocol."""
     from .csf_threshold import model_csf_threshold, participant_csf_threshold
 
     p, files = ctx.protocol, ctx.files
@@ -534,16 +560,17 @@ def session_conditions(ctx) -> tuple[list[ConditionPlan], dict | None]:
         if [c.id for c in plans] != list(p.condition_ids):
             raise LogError(f"{files.json}: its conditions {[c.id for c in plans]} are not the protocol's "
                            f"{list(p.condition_ids)}")
-        return plans, existing.get("csf_threshold_at_stimulus")
+        return plans, None
     csf_thr = None
     if isinstance(p, MaskingProtocol):
         s = p.stimulus
         if s.csf_threshold_source == "participant":
-            csf_thr = participant_csf_threshold(files.data_dir, ctx.participant, s.frequency_cpd,
-                                                csf_task=s.csf_task)
+            csf_thr = masking_csf_thresholds(p, lambda f: participant_csf_threshold(
+                files.data_dir, ctx.participant, f, csf_task=s.csf_task))
         else:
-            csf_thr = model_csf_threshold(ctx.model, s.frequency_cpd, params_file=ctx.params_file)
-    return plan_conditions(p, csf_threshold=csf_thr), csf_thr
+            csf_thr = masking_csf_thresholds(p, lambda f: model_csf_threshold(ctx.model, f,
+                                                                             params_file=ctx.params_file))
+    return plan_conditions(p, csf_thresholds=csf_thr), csf_thr
 
 
 def session_factory(ctx) -> StimulusFactory:
@@ -574,8 +601,7 @@ def new_metadata(ctx, *, plans, schedule, csf_threshold, transfer_dict) -> dict:
                            "sessions_per_participant": p.session.sessions_per_participant},
         "keys": {k: list(getattr(p.keys, k)) for k in ("yes", "no", "start", "pause", "resume", "abort")},
     })
-    if csf_threshold is not None:
-        sidecar["csf_threshold_at_stimulus"] = csf_threshold
+    sidecar.update(csf_threshold_metadata(csf_threshold))
     sidecar["history"] = []
     return sidecar
 
@@ -623,6 +649,7 @@ def stimulus_dict(p) -> dict:
                 "extent_deg": s.extent_deg,
                 "contrast": "largest Eq. 2 contrast over the pairs the displaced vertex changes (stimuli.csf)"}
     s = p.stimulus
-    return {"builder": "stimuli.masking.masking_stimulus", "frequency_cpd": s.frequency_cpd,
+    return {"builder": "stimuli.masking.masking_stimulus",
+            "frequency_cpd": p.frequencies_cpd[0] if len(p.frequencies_cpd) == 1 else list(p.frequencies_cpd),
             "subdivisions": s.subdivisions, "csf_threshold_source": s.csf_threshold_source, "csf_task": s.csf_task,
             "contrast": "delta_c: rise of the target pair's Eq. 2 contrast over the mask (stimuli.masking)"}

@@ -22,7 +22,8 @@ def register(sub) -> None:
     )
     p.add_argument("data_dir", help="data folder with sub-*/ses-*/beh/*_beh.tsv logs (a BIDS dataset written by jndlab run)")
     p.add_argument("-o", "--output", default="params.toml", help="parameters file to write (default params.toml)")
-    p.add_argument("--plots", metavar="PLOTDIR", default=None, help="write fig5_csf, fig7_masking, psychometric as PNG and PDF")
+    p.add_argument("--plots", metavar="PLOTDIR", default=None, help="write fig5_csf, fig7_masking, psychometric (and masking_frequencies with "
+                   "masking at several frequencies) as PNG and PDF")
     p.add_argument("--bootstrap", default=str(DEFAULT_REPLICATES), metavar="N",
                    help=f"simulated experiments of the parametric bootstrap, which gives every 95 %% interval and the "
                         f"slope's bias correction (default {DEFAULT_REPLICATES}, the coverage benchmark's; at least 10; "
@@ -35,7 +36,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-FIGURES = ("fig5_csf", "fig7_masking", "psychometric")
+FIGURES = ("fig5_csf", "fig7_masking", "psychometric", "masking_frequencies")
 
 
 def figure_paths(folder: Path, names) -> list[Path]:
@@ -108,6 +109,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"masking (Eq. 7): k1*k2^s = {m.masking.gain:.4f}, s = {m.masking.s:.3f}, b = {m.masking.b:.3f}")
         else:
             print("masking (Eq. 7): not fitted (no masking data); params.toml keeps the paper's values")
+        if result.masking_frequencies is not None:
+            print("masking per frequency (normalised by the CSF at each; the preliminary check of section 3.3.2):")
+            for line in result.masking_frequencies.lines():
+                print(line)
         info = result.slope_info
         if info:
             ci = info.get("beta_ci95")

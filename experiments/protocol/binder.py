@@ -92,7 +92,7 @@ def coerce(value, hint, *, key: str, source: str):
     raise TypeError(f"protocol schema: unsupported annotation {hint!r}")  # pragma: no cover
 
 
-_FIELD_MESSAGE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(\[\d+\])?=")
+_FIELD_MESSAGE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(\[\d+\])?(\.[A-Za-z_][A-Za-z0-9_]*)?(=| is missing)")
 
 
 def bind(cls, table, *, where: str, source: str):

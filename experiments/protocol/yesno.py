@@ -103,12 +103,15 @@ class MaskingStimulusSpec:
 
     Parameters
     ----------
-    frequency_cpd : float, cycles per degree
-        Frequency of the target pair (the paper: about 2).
+    frequency_cpd : float, cycles per degree, optional
+        Frequency of the target pair for every condition (the paper: about 2; default
+        :data:`stimuli.lab.PAPER_MASKING_FREQUENCY_CPD`).  Not given when the conditions set their own
+        (``conditions[].frequency_cpd``, the preliminary check at several frequencies): a frequency is
+        given in one place.
     subdivisions : int
         Of the icosahedron (the paper: 3).
     csf_threshold_source : {"params", "participant"}
-        Where the CSF threshold at ``frequency_cpd`` that scales the mask contrasts comes from:
+        Where the CSF threshold at each condition's frequency that scales its mask contrast comes from:
         ``params`` = the perceptual model (``--params`` file, else the paper's Eq. 6);
         ``participant`` = the participant's own completed CSF sessions in the same data folder
         (:mod:`experiments.csf_threshold`).
@@ -116,13 +119,14 @@ class MaskingStimulusSpec:
         Task label of those CSF logs.
     """
 
-    frequency_cpd: float = 2.0
+    frequency_cpd: float | None = None
     subdivisions: int = 3
     csf_threshold_source: CsfSource = "participant"
     csf_task: str = "csf"
 
     def __post_init__(self) -> None:
-        put(self, "frequency_cpd", finite("frequency_cpd", self.frequency_cpd, lo=0.0, lo_open=True, hi=64.0))
+        if self.frequency_cpd is not None:
+            put(self, "frequency_cpd", finite("frequency_cpd", self.frequency_cpd, lo=0.0, lo_open=True, hi=64.0))
         put(self, "subdivisions", whole("subdivisions", self.subdivisions, 1, 6))
         choice("csf_threshold_source", self.csf_threshold_source, CsfSource)
         label("csf_task", self.csf_task)
@@ -168,18 +172,23 @@ class MaskingCondition:
     Parameters
     ----------
     mask_contrast_norm : float
-        Mask contrast over the CSF threshold at the stimulus frequency (the paper: 0.6 to 4).
+        Mask contrast over the CSF threshold at the condition's frequency (the paper: 0.6 to 4).
     t_guess_norm : float, log10
         QUEST's prior mean of ``delta_c`` over that CSF threshold, log10 (the paper's masking:
         ``log10(masking(mask_contrast_norm))``, Eq. 7); ``t_guess = t_guess_norm + log10(T_csf)``.
     dummy : bool
     n_trials : int, optional
+    frequency_cpd : float, cycles per degree, optional
+        The condition's own target-pair frequency (the preliminary check of §3.3.2 at several
+        frequencies); then every condition gives one and ``[stimulus]`` none
+        (:class:`MaskingProtocol`).  Default: ``stimulus.frequency_cpd``.
     """
 
     mask_contrast_norm: float
     t_guess_norm: float
     dummy: bool = False
     n_trials: int | None = None
+    frequency_cpd: float | None = None
 
     def __post_init__(self) -> None:
         put(self, "mask_contrast_norm", finite("mask_contrast_norm", self.mask_contrast_norm, lo=0.0, lo_open=True,
@@ -187,11 +196,15 @@ class MaskingCondition:
         put(self, "t_guess_norm", finite("t_guess_norm", self.t_guess_norm, lo=-3.0, hi=3.0))
         if self.n_trials is not None:
             put(self, "n_trials", whole("n_trials", self.n_trials, 1, 10000))
+        if self.frequency_cpd is not None:
+            put(self, "frequency_cpd", finite("frequency_cpd", self.frequency_cpd, lo=0.0, lo_open=True, hi=64.0))
 
     @property
     def base_id(self) -> str:
-        """``m0.600``: ``m`` and the normalised mask contrast with three decimals."""
-        return f"m{self.mask_contrast_norm:.3f}"
+        """``m0.600``: ``m`` and the normalised mask contrast with three decimals; with its own frequency
+        ``f04.00m0.600`` (the frequency with two decimals first, as the CSF's ids): unique by frequency and mask."""
+        mask = f"m{self.mask_contrast_norm:.3f}"
+        return mask if self.frequency_cpd is None else f"f{self.frequency_cpd:05.2f}{mask}"
 
 
 @dataclass(frozen=True)
@@ -293,3 +306,28 @@ class MaskingProtocol(YesNoProtocol):
     conditions: tuple[MaskingCondition, ...]
 
     expected_kind = "masking"
+
+    def __post_init__(self) -> None:
+        own = [c.frequency_cpd is not None for c in self.conditions]
+        if any(own):
+            if self.stimulus.frequency_cpd is not None:
+                raise ValueError(f"stimulus.frequency_cpd={self.stimulus.frequency_cpd!r}: the conditions set their own "
+                                 "frequency_cpd; give the frequency in one place (remove it from [stimulus])")
+            k = own.index(False) if not all(own) else None
+            if k is not None:
+                raise ValueError(f"conditions[{k}].frequency_cpd is missing: the other conditions set their own "
+                                 "frequency, so each must (a number of cycles per degree > 0)")
+        super().__post_init__()
+
+    def frequency_of(self, condition: MaskingCondition) -> float:
+        """The target-pair frequency (cpd) of a condition: its own, else ``stimulus.frequency_cpd``, else the paper's."""
+        from stimuli.lab import PAPER_MASKING_FREQUENCY_CPD
+
+        if condition.frequency_cpd is not None:
+            return condition.frequency_cpd
+        return PAPER_MASKING_FREQUENCY_CPD if self.stimulus.frequency_cpd is None else self.stimulus.frequency_cpd
+
+    @property
+    def frequencies_cpd(self) -> tuple[float, ...]:
+        """The distinct frequencies of the conditions, ascending."""
+        return tuple(sorted({self.frequency_of(c) for c in self.conditions}))
