@@ -35,10 +35,17 @@ linear models); its false-positive rate on simulated panels where the curves are
 construction is measured by ``tests/test_analysis_masking_frequencies.py``.
 
 The verdict: the curves agree when ``p > alpha`` (0.05): the data show no difference between the
-frequencies' normalised curves, which is all a test can say (not that they are equal).  Each
-frequency's gain has an approximate 95 % interval from its linearised fit (``t`` quantile with
-``n - 3`` degrees of freedom on ``ln gain``; none when a parameter ends on its bound): a
-description of that curve, not a second test.
+frequencies' normalised curves, which is all a test can say (not that they are equal).
+
+Each frequency's gain is reported twice.  Its own curve's gain is poorly determined on its own: with
+7 points, the gain trades off against ``s`` and ``b`` (on simulated panels of the paper's model
+the per-frequency gains spread over 0.43-0.81 around the true 0.689, 5 observers x 4 sessions).
+So the line also gives the gain of the common curve's shape refitted to that frequency alone
+(``s`` and ``b`` held at the common fit's, one parameter): the horizontal position of that
+frequency's curve, directly comparable between frequencies.  Both have an approximate 95 %
+interval from the linearised fit (``t`` quantile with ``n - k`` degrees of freedom on ``ln gain``,
+``k`` the parameters fitted; none when a parameter ends on its bound): descriptions of the curves,
+not a second test.
 
 Frequencies are grouped by the conditions' mean achieved frequency rounded to 0.01 cpd (the
 precision of the condition ids; achieved and commanded frequencies differ by less than 1e-9
@@ -52,6 +59,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from scipy import stats
+from scipy.optimize import least_squares
+
+from jnd.perception import masking_formula
 
 from .csf_fit import weights
 from .masking_fit import MaskingFit, fit_masking
@@ -71,7 +81,9 @@ class FrequencyCurve:
     frequency_cpd : float, cycles per degree
     fit : MaskingFit
     gain_ci95 : (float, float) or None
-        Approximate 95 % interval of the gain ``k1 * k2**s`` (module docstring).
+        Approximate 95 % interval of the gain ``k1 * k2**s`` of its own curve (module docstring).
+    gain_common_shape, gain_common_shape_ci95 : float, (float, float) or None
+        The gain with ``s`` and ``b`` held at the common curve's, and its approximate 95 % interval.
     rss : float
         Weighted residual sum of squares of this frequency's points under its own curve.
     rss_common : float
@@ -81,6 +93,8 @@ class FrequencyCurve:
     frequency_cpd: float
     fit: MaskingFit
     gain_ci95: tuple | None
+    gain_common_shape: float
+    gain_common_shape_ci95: tuple | None
     rss: float
     rss_common: float
 
@@ -118,11 +132,14 @@ class MaskingFrequencies:
     def lines(self) -> list[str]:
         """The summary lines ``jndlab fit`` prints: one per frequency, the common curve, the verdict."""
         out = []
+        def ci(iv):
+            return f" [95 % ~{iv[0]:.3f}, {iv[1]:.3f}]" if iv else ""
+
         for c in self.curves:
             m = c.fit.masking
-            ci = f" [95 % ~{c.gain_ci95[0]:.3f}, {c.gain_ci95[1]:.3f}]" if c.gain_ci95 else ""
-            out.append(f"  {c.frequency_cpd:5.2f} cpd: k1*k2^s = {c.fit.gain:.4f}{ci}, s = {m.s:.3f}, b = {m.b:.3f} "
-                       f"({c.n_points} points, rms {c.fit.rms_residual:.3f} log10)")
+            out.append(f"  {c.frequency_cpd:5.2f} cpd: k1*k2^s = {c.gain_common_shape:.4f}{ci(c.gain_common_shape_ci95)} "
+                       f"with the common s, b; own curve k1*k2^s = {c.fit.gain:.4f}{ci(c.gain_ci95)}, s = {m.s:.3f}, "
+                       f"b = {m.b:.3f} ({c.n_points} points, rms {c.fit.rms_residual:.3f} log10)")
         m = self.common.masking
         out.append(f"  common: k1*k2^s = {self.common.gain:.4f}, s = {m.s:.3f}, b = {m.b:.3f} "
                    f"({self.common.mask_norm.size} points)")
@@ -137,6 +154,11 @@ class MaskingFrequencies:
             "gain_k1_k2s": [c.fit.gain for c in cs],
             "gain_ci95_lower": [c.gain_ci95[0] if c.gain_ci95 else float("nan") for c in cs],
             "gain_ci95_upper": [c.gain_ci95[1] if c.gain_ci95 else float("nan") for c in cs],
+            "gain_common_shape": [c.gain_common_shape for c in cs],
+            "gain_common_shape_ci95_lower": [c.gain_common_shape_ci95[0] if c.gain_common_shape_ci95 else float("nan")
+                                             for c in cs],
+            "gain_common_shape_ci95_upper": [c.gain_common_shape_ci95[1] if c.gain_common_shape_ci95 else float("nan")
+                                             for c in cs],
             "s": [c.fit.masking.s for c in cs],
             "b": [c.fit.masking.b for c in cs],
             "n_points": [c.n_points for c in cs],
@@ -156,6 +178,35 @@ class MaskingFrequencies:
             "agree": self.agree,
             "verdict": self.verdict,
         }
+
+
+def _t_interval(gain: float, ln_se: float, dof: int):
+    if dof < 1 or not np.isfinite(ln_se):
+        return None
+    half = float(stats.t.ppf(0.975, dof)) * ln_se
+    return float(gain * np.exp(-half)), float(gain * np.exp(half))
+
+
+def gain_with_shape(mask_norm, log10_threshold_norm, se, *, s: float, b: float, start_gain: float):
+    """The gain of Eq. (7) with ``s`` and ``b`` fixed, weighted least squares in log10; with its approximate 95 % interval.
+
+    Returns
+    -------
+    (gain, (lower, upper) or None)
+    """
+    c = np.asarray(mask_norm, float)
+    y = np.asarray(log10_threshold_norm, float)
+    w = weights(np.asarray(se, float), y.size)
+    lo, hi = np.log(1e-4), np.log(1e3)  # the search box of analysis.masking_fit
+    res = least_squares(lambda th: w * (np.log10(masking_formula(c, np.exp(th[0]), 1.0, s, b)) - y),
+                        [np.clip(np.log(start_gain), lo, hi)], method="trf", bounds=([lo], [hi]))
+    g = float(np.exp(res.x[0]))
+    if res.active_mask[0] != 0:
+        return g, None
+    dof = y.size - 1
+    jtj = float(res.jac[:, 0] @ res.jac[:, 0])
+    ln_se = float(np.sqrt(2.0 * res.cost / dof / jtj)) if dof >= 1 and jtj > 0 else float("nan")
+    return g, _t_interval(g, ln_se, dof)
 
 
 def _rss(fit: MaskingFit, mask_norm, log10_threshold_norm, w) -> float:
@@ -198,12 +249,10 @@ def compare_frequencies(points: pd.DataFrame, *, alpha: float = ALPHA) -> Maskin
         w = weights(g["se"].to_numpy(float), len(g))
         fit = fit_masking(c, y, g["se"], start=common.masking)
         rss, rss_c = _rss(fit, c, y, w), _rss(common, c, y, w)
-        ci = None
-        dof = len(g) - N_PARAMS
-        if dof >= 1 and np.isfinite(fit.ln_gain_se):
-            half = stats.t.ppf(0.975, dof) * fit.ln_gain_se
-            ci = (float(fit.gain * np.exp(-half)), float(fit.gain * np.exp(half)))
-        curves.append(FrequencyCurve(float(f), fit, ci, rss, rss_c))
+        ci = _t_interval(fit.gain, fit.ln_gain_se, len(g) - N_PARAMS)
+        g_shape, ci_shape = gain_with_shape(c, y, g["se"], s=common.masking.s, b=common.masking.b,
+                                            start_gain=common.gain)
+        curves.append(FrequencyCurve(float(f), fit, ci, g_shape, ci_shape, rss, rss_c))
     rss_common = sum(c.rss_common for c in curves)
     rss_separate = sum(min(c.rss, c.rss_common) for c in curves)
     df_num, df_den = n_sep - N_PARAMS, n - n_sep

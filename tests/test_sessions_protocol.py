@@ -163,8 +163,9 @@ MALFORMED = [
     ("table for a number", lambda t: t + "\n[stimulus]\ntilt_deg = {a = 1}\n", r"stimulus.tilt_deg=\{'a': 1\}: expected a number"),
     ("tilt 90", lambda t: t + "\n[stimulus]\ntilt_deg = 90\n", r"stimulus.tilt_deg=90.0: must be a finite number in \[0, 80\]"),
     ("masking key in csf", lambda t: t + "\n[stimulus]\nsubdivisions = 3\n", r"unknown key 'stimulus.subdivisions'"),
+    # (a masking condition may give its own frequency_cpd since the preliminary check: t_guess is the csf key left)
     ("masking needs norm", lambda t: _edit(t, 'kind = "csf"', 'kind = "masking"'),
-     r"unknown key 'conditions\[0\].frequency_cpd'"),
+     r"unknown key 'conditions\[0\].t_guess'"),
 ]
 
 
