@@ -133,7 +133,9 @@ class MaskingFrequencies:
         """The summary lines ``jndlab fit`` prints: one per frequency, the common curve, the verdict."""
         out = []
         def ci(iv):
-            return f" [95 % ~{iv[0]:.3f}, {iv[1]:.3f}]" if iv else ""
+            if not iv:
+                return ""
+            return " [95 % ~undetermined]" if iv[1] > 10 * iv[0] else f" [95 % ~{iv[0]:.3f}, {iv[1]:.3f}]"
 
         for c in self.curves:
             m = c.fit.masking

@@ -21,7 +21,7 @@ import pytest
 
 from analysis.fit import FitOptions, fit_logs
 from analysis.logs import read_log
-from analysis.masking_frequencies import compare_frequencies
+from analysis.masking_frequencies import compare_frequencies, gain_with_shape
 from experiments.csf_threshold import model_csf_threshold
 from experiments.fast_panel import fast_panel
 from experiments.protocol import MaskingProtocol, ProtocolError, load_protocol
@@ -239,60 +239,70 @@ class GainAtOneFrequency(PerceptualModel):
 PANEL = dict(participants=3, sessions=2)  # 3 observers x 2 sessions of both protocols: ~10 s each on 2 cores
 
 
+def _gains_with_the_truths_shape(result) -> dict:
+    """Each frequency's gain with s and b held at the paper's (1, 4.207): comparable with a true gain (with free s
+    the gain trades off against s; DESIGN.md: compare curves, not raw k1, k2)."""
+    return {c.frequency_cpd: gain_with_shape(c.fit.mask_norm, c.fit.log10_threshold_norm, c.fit.se, s=1.0, b=4.207,
+                                             start_gain=PAPER_GAIN)[0] for c in result.masking_frequencies.curves}
+
+
 @pytest.mark.slow
 def test_a_panel_of_the_papers_model_agrees_and_one_with_frequency_dependent_masking_does_not():
     paper = fit_logs(fast_panel([CSF_PROTOCOL, PROTOCOL], seed=21, **PANEL), FitOptions(n_boot=0))
     mf = paper.masking_frequencies
     assert mf is not None and [c.frequency_cpd for c in mf.curves] == list(FREQUENCIES)
     print("\n".join(mf.lines()))
-    assert mf.agree and mf.p_value > 0.05
-    # The gains with the common shape within 15 % of the paper's 0.6887 (the pooled masking fit of panels
-    # this small is biased low by a few per cent: README, "What the intervals are worth").
+    assert mf.agree and mf.p_value > 0.05  # p = 0.26 measured (seed 21)
+    # Each frequency's gain within 10 % of the paper's 0.6887 (measured: 0.712, 0.695, 0.664; seeds 21 and 22 gave
+    # at most 4.6 % off), and its own Eq. 7 curve within 15 % of the true one at the 7 masks (measured: <= 8.5 %).
+    for f, g in _gains_with_the_truths_shape(paper).items():
+        assert g == pytest.approx(PAPER_GAIN, rel=0.10), f
     for c in mf.curves:
-        assert c.gain_common_shape == pytest.approx(PAPER_GAIN, rel=0.15), c.frequency_cpd
+        assert np.all(np.abs(c.fit.masking(MASKS) / Masking()(MASKS) - 1) < 0.15), c.frequency_cpd
     assert not any("DIFFER" in w for w in paper.warnings)
 
     truth = GainAtOneFrequency(masking_at=Masking(k1=2 * 0.0078), at_cpd=4.0)  # gain 1.377 at 4 cpd
     other = fit_logs(fast_panel([CSF_PROTOCOL, PROTOCOL], seed=21, model=truth, **PANEL), FitOptions(n_boot=0))
     mf = other.masking_frequencies
     print("\n".join(mf.lines()))
-    assert not mf.agree and mf.p_value < 1e-3
-    by_f = {c.frequency_cpd: c for c in mf.curves}
-    # Its own curve at 4 cpd within 20 % of the doubled gain; the other two within 20 % of the paper's.
-    assert by_f[4.0].fit.gain == pytest.approx(2 * PAPER_GAIN, rel=0.20)
+    assert not mf.agree and mf.p_value < 1e-3  # p < 1e-6 measured (seeds 21, 22)
+    gains = _gains_with_the_truths_shape(other)
+    # 4 cpd within 10 % of the doubled gain 1.377 (measured 1.347), the others of 0.6887 (0.712, 0.695).
+    assert gains[4.0] == pytest.approx(2 * PAPER_GAIN, rel=0.10)
     for f in (1.12, 2.0):
-        assert by_f[f].fit.gain == pytest.approx(PAPER_GAIN, rel=0.20)
+        assert gains[f] == pytest.approx(PAPER_GAIN, rel=0.10)
     assert any("masking curves DIFFER between frequencies" in w for w in other.warnings)
 
 
 @pytest.mark.slow
-def test_jndlab_fit_prints_the_check_and_writes_it(tmp_path):
-    """`jndlab fit` on a simulated panel written to disk: summary lines, --json, params.toml, the figure."""
+def test_jndlab_fit_prints_the_check_and_writes_it(tmp_path, capsys):
+    """`jndlab fit` on a panel written to disk by the real runner: summary lines, --json, params.toml, the figure."""
     import tomllib
 
     from experiments import simulate_panel
+    from experiments.cli import main
 
     data = tmp_path / "data"
-    small = tmp_path / "mf.toml"
-    small.write_text(PROTOCOL.read_text().replace("n_trials = 20", "n_trials = 6"))
+    small = tmp_path / "mf.toml"  # 3 trials per staircase: what is checked here is the output, not the estimates
+    small.write_text(PROTOCOL.read_text().replace("n_trials = 20", "n_trials = 3"))
     csf_small = tmp_path / "csf.toml"
-    csf_small.write_text(CSF_PROTOCOL.read_text().replace("n_trials = 20", "n_trials = 6"))
+    csf_small.write_text(CSF_PROTOCOL.read_text().replace("n_trials = 20", "n_trials = 3"))
     simulate_panel([csf_small, small], data_dir=data, participants=1, sessions=1, seed=4)
     out = tmp_path / "params.toml"
-    res = subprocess.run([sys.executable, "-m", "experiments.cli", "fit", str(data), "-o", str(out), "--bootstrap", "0",
-                          "--plots", str(tmp_path / "plots")], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    lines = res.stdout.splitlines()
+    capsys.readouterr()
+    assert main(["fit", str(data), "-o", str(out), "--bootstrap", "0", "--plots", str(tmp_path / "plots")]) == 0
+    lines = capsys.readouterr().out.splitlines()
     start = lines.index("masking per frequency (normalised by the CSF at each; the preliminary check of section 3.3.2):")
     for k, f in enumerate(FREQUENCIES):
         assert lines[start + 1 + k].startswith(f"  {f:5.2f} cpd: k1*k2^s = ")
+    assert lines[start + 4].startswith("  common: k1*k2^s = ")
     assert "the normalised masking curves" in lines[start + 5] and "F(6, 12) = " in lines[start + 5]
     prov = tomllib.loads(out.read_text())["provenance"]["masking_frequencies"]
     assert prov["frequency_cpd"] == list(FREQUENCIES) and prov["df_num"] == 6 and prov["df_den"] == 12
     assert 0.0 <= prov["p_value"] <= 1.0 and prov["agree"] == (prov["p_value"] > 0.05)
+    assert f"p = {prov['p_value']:.3g}" in lines[start + 5]
     assert (tmp_path / "plots" / "masking_frequencies.png").stat().st_size > 10_000
-    res = subprocess.run([sys.executable, "-m", "experiments.cli", "fit", str(data), "-o", str(tmp_path / "p2.toml"),
-                          "--bootstrap", "0", "--json"], capture_output=True, text=True, timeout=600)
-    summary = json.loads(res.stdout)
+    assert main(["fit", str(data), "-o", str(tmp_path / "p2.toml"), "--bootstrap", "0", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
     assert summary["masking_frequencies"]["p_value"] == pytest.approx(prov["p_value"], rel=1e-12)
     assert summary["masking_frequencies"]["gain_k1_k2s"] == pytest.approx(prov["gain_k1_k2s"], rel=1e-12)
