@@ -40,10 +40,6 @@ class MaskingFit:
     se: np.ndarray
     rms_residual: float
     at_bound: tuple = ()  # parameters (gain, s, b) whose fit ended on the search box
-    #: Standard error of ``ln gain`` from the linearised fit (``sigma^2 (J^T J)^-1``, ``sigma^2`` from the weighted
-    #: residuals over ``n - 3`` degrees of freedom); NaN with no residual degrees of freedom, a singular
-    #: Jacobian or a parameter on its bound.
-    ln_gain_se: float = float("nan")
 
 
 def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K2,
@@ -79,20 +75,7 @@ def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K
     at_bound = tuple(name for name, active in zip(("gain", "s", "b"), best.active_mask) if active != 0)
     return MaskingFit(masking=masking, gain=float(g), mask_norm=c, log10_threshold_norm=y,
                       se=np.asarray(se if se is not None else np.full_like(y, np.nan), float),
-                      rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound,
-                      ln_gain_se=_ln_gain_se(best, y.size) if not at_bound else float("nan"))
-
-
-def _ln_gain_se(res, n: int) -> float:
-    """SE of ``theta[0] = ln gain`` of a ``least_squares`` result (:attr:`MaskingFit.ln_gain_se`)."""
-    dof = n - res.x.size
-    if dof < 1:
-        return float("nan")
-    jtj = res.jac.T @ res.jac
-    if not np.all(np.isfinite(jtj)) or np.linalg.cond(jtj) > 1e12:
-        return float("nan")
-    var = 2.0 * res.cost / dof * np.linalg.inv(jtj)[0, 0]
-    return float(np.sqrt(var)) if var > 0 else float("nan")
+                      rms_residual=float(np.sqrt(np.mean(resid**2))), at_bound=at_bound)
 
 
 def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:

@@ -44,7 +44,8 @@ So the line also gives the gain of the common curve's shape refitted to that fre
 (``s`` and ``b`` held at the common fit's, one parameter): the horizontal position of that
 frequency's curve, directly comparable between frequencies.  Both have an approximate 95 %
 interval from the linearised fit (``t`` quantile with ``n - k`` degrees of freedom on ``ln gain``,
-``k`` the parameters fitted; none when a parameter ends on its bound): descriptions of the curves,
+``k`` the parameters fitted, the Gauss-Newton SE of :mod:`analysis.fit_se`; none when a parameter ends
+on its bound): descriptions of the curves,
 not a second test.
 
 Frequencies are grouped by the conditions' mean achieved frequency rounded to 0.01 cpd (the
@@ -64,6 +65,7 @@ from scipy.optimize import least_squares
 from jnd.perception import masking_formula
 
 from .csf_fit import weights
+from .fit_se import masking_log_se
 from .masking_fit import MaskingFit, fit_masking
 
 #: Significance level of the verdict.
@@ -251,7 +253,12 @@ def compare_frequencies(points: pd.DataFrame, *, alpha: float = ALPHA) -> Maskin
         w = weights(g["se"].to_numpy(float), len(g))
         fit = fit_masking(c, y, g["se"], start=common.masking)
         rss, rss_c = _rss(fit, c, y, w), _rss(common, c, y, w)
-        ci = _t_interval(fit.gain, fit.ln_gain_se, len(g) - N_PARAMS)
+        ci = None
+        if not fit.at_bound:  # Gauss-Newton SE of ln gain (analysis.fit_se, the intervals' own delta method)
+            m = fit.masking
+            ln_se = masking_log_se([[fit.gain, m.s, m.b]], c[None], y[None], g["se"].to_numpy(float)[None],
+                                   at_mask_norm=c)["gain"][0]
+            ci = _t_interval(fit.gain, float(ln_se), len(g) - N_PARAMS)
         g_shape, ci_shape = gain_with_shape(c, y, g["se"], s=common.masking.s, b=common.masking.b,
                                             start_gain=common.gain)
         curves.append(FrequencyCurve(float(f), fit, ci, g_shape, ci_shape, rss, rss_c))
