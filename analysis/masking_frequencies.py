@@ -32,7 +32,8 @@ N - 3 M)`` degrees of freedom, ``N`` the number of points (21 for the protocol).
   whether the curves differ.
 Eq. (7) is non-linear in its parameters, so the F distribution is an approximation (exact for
 linear models); its false-positive rate on simulated panels where the curves are the same by
-construction is measured by ``tests/test_analysis_masking_frequencies.py``.
+construction is measured by ``benchmarks/bench_masking_frequencies.py``: 1 of 40 panels of 5
+observers x 4 sessions (2.5 %, Clopper-Pearson 95 % 0.1-13 %; target 5 %).
 
 The verdict: the curves agree when ``p > alpha`` (0.05): the data show no difference between the
 frequencies' normalised curves, which is all a test can say (not that they are equal).

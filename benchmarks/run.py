@@ -12,7 +12,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 #: Benchmarks that only run when named (too long for every ``make bench``), with how to run them.
 ON_REQUEST = {"bench_coverage": "`make coverage` (or `python benchmarks/run.py coverage`): 100 simulated panels, "
-                                "over an hour on 2 cores (2 x 2-session panels: 34 minutes)"}
+                                "over an hour on 2 cores (2 x 2-session panels: 34 minutes)",
+              "bench_masking_frequencies": "`python benchmarks/run.py masking_frequencies`: the false-positive rate and "
+                                           "power of the masking-frequencies test, 2 x 40 simulated panels, about "
+                                           "40 minutes on 2 cores"}
 
 
 def main(argv: list[str]) -> int:
