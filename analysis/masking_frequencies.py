@@ -235,6 +235,8 @@ def compare_frequencies(points: pd.DataFrame, *, alpha: float = ALPHA) -> Maskin
     MaskingFrequencies, or None
         None when the points do not allow the test: fewer than 2 frequencies with at least
         :data:`N_PARAMS` points each, or no residual degree of freedom left for the separate fits.
+        A frequency with fewer than :data:`N_PARAMS` points (no curve of its own) is left out of the
+        test and of the common fit here (``jndlab fit``'s pooled curve still uses it).
     """
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha={alpha!r}: must be in (0, 1)")
