@@ -81,6 +81,10 @@ def fit_masking(mask_norm, log10_threshold_norm, se=None, *, k2: float = FIXED_K
 def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:
     """Per participant x mask condition: mean normalised mask contrast and log10 normalised threshold.
 
+    Each staircase is normalised by the CSF at its own (achieved) frequency, so conditions at several
+    frequencies (the preliminary check, ``protocols/masking-frequencies.toml``) are each normalised by
+    theirs; ``frequency_cpd`` is the condition's mean achieved frequency.
+
     Parameters
     ----------
     thresholds : DataFrame
@@ -90,24 +94,26 @@ def masking_points(thresholds: pd.DataFrame, csf_of) -> pd.DataFrame:
     """
     t = thresholds[(thresholds["task"] == "masking") & (~thresholds["dummy"].astype(bool))].copy()
     if t.empty:
-        return pd.DataFrame(columns=["participant", "condition", "mask_norm", "log10_threshold_norm", "se", "n"])
+        return pd.DataFrame(columns=["participant", "condition", "mask_norm", "log10_threshold_norm", "se", "n",
+                                     "frequency_cpd"])
     sens = np.array([float(csf_of(p)(f)) for p, f in zip(t["participant"], t["frequency_cpd"])])
     t["log10_mask_norm"] = np.log10(t["mask_contrast"].to_numpy() * sens)
     t["log10_threshold_norm"] = t["log10_threshold"].to_numpy() + np.log10(sens)
     g = t.groupby(["participant", "condition"], sort=True)
     out = g.agg(log10_mask_norm=("log10_mask_norm", "mean"), log10_threshold_norm=("log10_threshold_norm", "mean"),
                 sd=("log10_threshold_norm", "std"), n=("log10_threshold_norm", "size"),
-                quest_sd=("log10_threshold_sd", "mean")).reset_index()
+                quest_sd=("log10_threshold_sd", "mean"), frequency_cpd=("frequency_cpd", "mean")).reset_index()
     out["se"] = np.where(out["n"] > 1, out["sd"] / np.sqrt(out["n"]), out["quest_sd"])
     out["mask_norm"] = 10 ** out["log10_mask_norm"]
     return out.drop(columns=["quest_sd", "log10_mask_norm"])
 
 
 def pooled_masking_points(points: pd.DataFrame) -> pd.DataFrame:
+    """Per mask condition, over participants: mean normalised mask, log10 normalised threshold, its SE, frequency."""
     g = points.assign(log10_mask_norm=np.log10(points["mask_norm"])).groupby("condition", sort=True)
     out = g.agg(log10_mask_norm=("log10_mask_norm", "mean"), log10_threshold_norm=("log10_threshold_norm", "mean"),
                 sd=("log10_threshold_norm", "std"), n=("log10_threshold_norm", "size"),
-                se_within=("se", "mean")).reset_index()
+                se_within=("se", "mean"), frequency_cpd=("frequency_cpd", "mean")).reset_index()
     out["se"] = np.where(out["n"] > 1, out["sd"] / np.sqrt(out["n"]), out["se_within"])
     out["mask_norm"] = 10 ** out["log10_mask_norm"]
     return out.drop(columns=["se_within", "log10_mask_norm"]).sort_values("mask_norm").reset_index(drop=True)
