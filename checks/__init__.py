@@ -28,7 +28,7 @@ import os
 import stat
 from pathlib import Path
 
-__all__ = ["CheckError", "number", "integer", "one_of", "input_file", "output_path", "memory_budget",
+__all__ = ["CheckError", "number", "real", "integer", "one_of", "input_file", "output_path", "memory_budget",
            "describe"]
 
 
@@ -93,17 +93,38 @@ def number(name: str, value, *, lo=None, hi=None, lo_open: bool = False, hi_open
     return v
 
 
-def integer(name: str, value, *, lo=None, hi=None, allow_none: bool = False) -> int | None:
-    """``value`` as an int: an integral number (or its decimal text), never a bool, within ``[lo, hi]``.
+def real(name: str, value, *, finite: bool = False, allow_none: bool = False) -> float | None:
+    """``value`` as a float, for a library's arguments: a real number object (int, float, numpy scalar).
 
-    A float is accepted only if it is integral (``3.0``; TOML and JSON readers give those); text must
-    be a whole number written as one (``"3"``, not ``"3.5"`` or ``"1e3"``).
+    Unlike :func:`number`, text is refused (``"0.5"`` is not an intensity) and NaN passes unless
+    ``finite`` (the caller says what NaN means); booleans are refused.  The messages are
+    ``name=value: must be a real number`` and ``name=value: must be finite``.
     """
     if value is None and allow_none:
         return None
-    expected = f"a whole number{_range_text(lo, hi, False, False)}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise CheckError(f"{describe(name, value)}: must be a real number")
+    v = float(value)
+    if finite and not math.isfinite(v):
+        raise CheckError(f"{describe(name, value)}: must be finite")
+    return v
+
+
+def integer(name: str, value, *, lo=None, hi=None, allow_none: bool = False, strict: bool = False) -> int | None:
+    """``value`` as an int: an integral number (or its decimal text), never a bool, within ``[lo, hi]``.
+
+    A float is accepted only if it is integral (``3.0``; TOML and JSON readers give those); text must
+    be a whole number written as one (``"3"``, not ``"3.5"`` or ``"1e3"``).  With ``strict`` (a
+    library's arguments) only an integer object is accepted (``int``, ``numpy.int64``), not ``3.0``
+    nor text, and the message says "an integer".
+    """
+    if value is None and allow_none:
+        return None
+    expected = f"{'an integer' if strict else 'a whole number'}{_range_text(lo, hi, False, False)}"
     if isinstance(value, bool):
         raise CheckError(f"{describe(name, value)}: must be {expected} (not a bool)")
+    if strict and not isinstance(value, numbers.Integral):
+        raise CheckError(f"{describe(name, value)}: must be {expected}")
     if isinstance(value, str):
         try:
             v = int(value.strip())

@@ -37,6 +37,7 @@ from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
+import checks
 from jnd.mesh import Mesh
 from jnd.perception import PerceptualModel
 from jnd.profiler import Profiler
@@ -55,10 +56,8 @@ class HumanObserver:
 
 
 def _prob(name: str, value) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and 0.0 <= v < 1.0):
-        raise ValueError(f"{name}={value!r}: must be a probability in [0, 1)")
-    return v
+    """A rate of the simulated observer: a probability in [0, 1)."""
+    return checks.number(name, value, lo=0, hi=1, hi_open=True)
 
 
 @dataclass(frozen=True)
@@ -218,15 +217,9 @@ class SimulatedRater:
 
     def __post_init__(self) -> None:
         for name in ("s50", "exponent"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}={getattr(self, name)!r}: must be a finite number > 0")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, checks.number(name, getattr(self, name), lo=0, lo_open=True))
         for name in ("noise_sd", "response_time_s"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}={getattr(self, name)!r}: must be a finite number >= 0")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, checks.number(name, getattr(self, name), lo=0))
         if self.score_light not in ("trial", "independent"):
             raise ValueError(f"score_light={self.score_light!r}: must be 'trial' or 'independent'")
 

@@ -39,6 +39,7 @@ from typing import Callable
 
 import numpy as np
 
+import checks
 from jnd.display import Camera
 from jnd.errors import JndlabError
 from jnd.mesh import load_mesh
@@ -68,9 +69,7 @@ class RatingGate:
     """
 
     def __init__(self, min_interaction_s: float, *, onset_s: float) -> None:
-        if not (math.isfinite(min_interaction_s) and min_interaction_s >= 0):
-            raise ValueError(f"min_interaction_s={min_interaction_s!r}: must be a finite number of seconds >= 0")
-        self.min_interaction_s = float(min_interaction_s)
+        self.min_interaction_s = checks.number("min_interaction_s", min_interaction_s, lo=0)
         self.onset_s = float(onset_s)
         self.n_early = 0
         self.rating: int | None = None

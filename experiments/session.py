@@ -131,22 +131,9 @@ def _silent(event: str, info: dict) -> None:  # the default progress: nothing
     return None
 
 
-def run_session(
-    protocol,
-    *,
-    participant: str,
-    data_dir,
-    observer,
-    session: int = 1,
-    seed: int = 0,
-    params=None,
-    new_session: bool = False,
-    windowed: bool = False,
-    renderer=None,
-    stimulus_cache=None,
-    progress: Progress | None = None,
-    clock: Callable[[], float] | None = None,
-) -> SessionResult:
+def run_session(protocol, *, participant: str, data_dir, observer, session: int = 1, seed: int = 0, params=None,
+                new_session: bool = False, windowed: bool = False, renderer=None, stimulus_cache=None,
+                progress: Progress | None = None, clock: Callable[[], float] | None = None) -> SessionResult:
     """Run (or resume) one session of a protocol and log it.
 
     Parameters
@@ -197,18 +184,8 @@ def run_session(
     observer = observer_of(protocol, observer, model, params_file)
     if not isinstance(observer, HumanObserver) and renderer is None:
         check_offscreen_frame(protocol)  # before anything is built or written
-    data_dir = check_data_dir(data_dir)
-    data_dir.mkdir(parents=True, exist_ok=True)
-    old = old_layout_files(data_dir)
-    if old:
-        raise LogError(old_layout_message(data_dir, old[0]))
-    if new_session:
-        session = next_free_session(data_dir, participant, protocol.task, session)
-    limit = protocol.session.sessions_per_participant
-    if session > limit:
-        raise JndlabError(f"session={session}: {protocol.source} has sessions_per_participant = {limit}")
-    files = SessionFiles.of(data_dir, participant, session, protocol.task)
-    files.check_regular()
+    files, session = _session_files(protocol, data_dir, participant=participant, session=session,
+                                    new_session=new_session)
     with files.locked():
         existing = existing_session(files, protocol, participant=participant, session=session)
         key = randomisation_key(protocol_sha256=protocol.sha256, task=protocol.task, participant=participant,
@@ -224,6 +201,25 @@ def run_session(
     return SessionResult(tsv=files.tsv, json=files.json, participant=participant, task=protocol.task, session=session,
                          state=state, n_logged=n_logged, n_planned=n_planned, n_run=n_run,
                          resumed=existing is not None, seconds=time.perf_counter() - start)
+
+
+def _session_files(protocol, data_dir, *, participant: str, session: int,
+                   new_session: bool) -> tuple[SessionFiles, int]:
+    """The files and number of the session to run: ``data_dir`` checked and created, a folder of the old
+    layout refused, the next free session number with ``new_session``, within the protocol's sessions."""
+    data_dir = check_data_dir(data_dir)
+    data_dir.mkdir(parents=True, exist_ok=True)
+    old = old_layout_files(data_dir)
+    if old:
+        raise LogError(old_layout_message(data_dir, old[0]))
+    if new_session:
+        session = next_free_session(data_dir, participant, protocol.task, session)
+    limit = protocol.session.sessions_per_participant
+    if session > limit:
+        raise JndlabError(f"session={session}: {protocol.source} has sessions_per_participant = {limit}")
+    files = SessionFiles.of(data_dir, participant, session, protocol.task)
+    files.check_regular()
+    return files, session
 
 
 def check_data_dir(data_dir) -> Path:

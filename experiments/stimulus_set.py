@@ -59,10 +59,38 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
     """
     from jnd.fmpd import FmpdReference
     from jnd.mrms import MrmsReference
-    from jnd.noise import NoiseOptions, add_noise, match_mrms
     from jnd.profiler import Profiler
 
     list_path, output_list = Path(list_path), Path(output_list)
+    entries = _checked_entries(list_path, output_list, overwrite_list=overwrite_list)
+    groups: dict[Path, list] = {}
+    for e in entries:
+        groups.setdefault(Path(e.reference_path).resolve(), []).append(e)
+    # Everything that can be refused is refused before anything is written.
+    finished = _finished_groups(list_path, groups)
+    built: dict[str, BuiltStimulus] = {}
+    for ref_path, group in groups.items():
+        start = time.perf_counter()
+        mesh = load_mesh(ref_path, orient=orient)
+        profiler = Profiler(mesh, display=display or Display())
+        reference = MrmsReference(mesh, n_samples=n_samples, seed=0)
+        fmpd_reference = FmpdReference(mesh)
+        for level, direction, todo in _by_level_and_direction(group):
+            if (ref_path, level, direction) in finished:  # a finished group: keep its meshes, measure them
+                built.update(_measure_existing(list_path, todo, reference, fmpd_reference))
+            else:
+                built.update(_generate(mesh, todo, level=level, direction=direction, seed=seed, profiler=profiler,
+                                       reference=reference, fmpd_reference=fmpd_reference))
+        if mesh.orientation.describe():
+            say(f"{ref_path.name}: {mesh.orientation.describe()}")
+        say(f"{ref_path.name}: {len(group)} stimuli ({sum(built[e.stimulus].written for e in group)} written) "
+            f"in {time.perf_counter() - start:.1f} s")
+    _write_list(list_path, output_list, built, overwrite=overwrite_list)
+    return [built[e.stimulus] for e in entries]
+
+
+def _checked_entries(list_path: Path, output_list: Path, *, overwrite_list: bool) -> list:
+    """The list's entries, each checked (method, direction, stimulus path, level > 0), and the output list's path."""
     if output_list.exists() and not overwrite_list:
         raise JndlabError(f"{output_list}: already exists (pass --overwrite to replace the list)")
     if output_list.resolve().parent != list_path.resolve().parent:
@@ -78,16 +106,21 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
         if not e.noise_level > 0:
             raise JndlabError(f"{list_path}: line {e.line}: noise_level {e.noise_level:g}: must be > 0 (at level 0 the "
                               f"stimulus {e.stimulus} would be identical to its reference)")
-    built: dict[str, BuiltStimulus] = {}
-    groups: dict[Path, list] = {}
-    for e in entries:
-        groups.setdefault(Path(e.reference_path).resolve(), []).append(e)
-    # Everything that can be refused is refused before anything is written: partial groups, and
-    # existing stimuli that are not meshes or are the reference itself.
+    return entries
+
+
+def _by_level_and_direction(group: list):
+    """``(level, direction, entries)`` of one reference's entries, in sorted order: one noise each."""
+    for level, direction in sorted({(e.noise_level, e.direction) for e in group}):
+        yield level, direction, [e for e in group if (e.noise_level, e.direction) == (level, direction)]
+
+
+def _finished_groups(list_path: Path, groups: dict) -> set:
+    """The ``(reference, level, direction)`` whose stimuli all exist; a group with only some of them is
+    refused, as is an existing stimulus that is not a mesh or is the reference itself."""
     finished: set = set()
     for ref_path, group in groups.items():
-        for level, direction in sorted({(e.noise_level, e.direction) for e in group}):
-            todo = [e for e in group if (e.noise_level, e.direction) == (level, direction)]
+        for level, direction, todo in _by_level_and_direction(group):
             exist = [Path(e.stimulus_path).exists() for e in todo]
             if any(exist) and not all(exist):
                 # The matched noises must be matched to *this* JND noise: never mix meshes of two runs.
@@ -100,44 +133,44 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
                 ref_mesh = load_mesh(ref_path)
                 for e in todo:
                     _check_not_the_reference(list_path, e, load_mesh(e.stimulus_path), ref_mesh)
-    for ref_path, group in groups.items():
-        start = time.perf_counter()
-        mesh = load_mesh(ref_path, orient=orient)
-        profiler = Profiler(mesh, display=display or Display())
-        reference = MrmsReference(mesh, n_samples=n_samples, seed=0)
-        fmpd_reference = FmpdReference(mesh)
-        for level, direction in sorted({(e.noise_level, e.direction) for e in group}):
-            todo = [e for e in group if (e.noise_level, e.direction) == (level, direction)]
-            if (ref_path, level, direction) in finished:  # a finished group: keep its meshes, measure them
-                for e in todo:
-                    stimulus = load_mesh(e.stimulus_path)
-                    value = reference.mrms(stimulus).mrms
-                    if not value > 0:
-                        raise JndlabError(f"{list_path}: line {e.line}: stimulus {e.stimulus} is identical to its "
-                                          f"reference {e.reference} (MRMS 0): a validation stimulus must differ from it")
-                    built[e.stimulus] = BuiltStimulus(e.stimulus, False, value, None, fmpd_reference.distance(stimulus))
-                continue
-            jnd_opts = NoiseOptions(method="jnd", level=level, direction=direction, seed=seed)
-            jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
-            jnd_m = reference.mrms(jnd_noise.mesh)
-            for e in todo:
-                path = Path(e.stimulus_path)
-                if e.noise_method == "jnd":
-                    noise, value = jnd_noise, jnd_m.mrms
-                else:
-                    mr = match_mrms(mesh, e.noise_method, jnd_options=jnd_opts, profiler=profiler,
-                                    jnd_noise=jnd_noise, reference=reference, jnd_mrms=jnd_m)
-                    noise, value = mr.noise, mr.mrms.mrms
-                path.parent.mkdir(parents=True, exist_ok=True)
-                write_values(path, noise.mesh, {"magnitude": noise.magnitude})
-                built[e.stimulus] = BuiltStimulus(e.stimulus, True, value, noise.options.level,
-                                                  fmpd_reference.distance(noise.mesh))
-        if mesh.orientation.describe():
-            say(f"{ref_path.name}: {mesh.orientation.describe()}")
-        say(f"{ref_path.name}: {len(group)} stimuli ({sum(built[e.stimulus].written for e in group)} written) "
-            f"in {time.perf_counter() - start:.1f} s")
-    _write_list(list_path, output_list, built, overwrite=overwrite_list)
-    return [built[e.stimulus] for e in entries]
+    return finished
+
+
+def _measure_existing(list_path: Path, todo: list, reference, fmpd_reference) -> dict:
+    """A finished group's stimuli, kept as they are: their MRMS and FMPD against the reference."""
+    built = {}
+    for e in todo:
+        stimulus = load_mesh(e.stimulus_path)
+        value = reference.mrms(stimulus).mrms
+        if not value > 0:
+            raise JndlabError(f"{list_path}: line {e.line}: stimulus {e.stimulus} is identical to its "
+                              f"reference {e.reference} (MRMS 0): a validation stimulus must differ from it")
+        built[e.stimulus] = BuiltStimulus(e.stimulus, False, value, None, fmpd_reference.distance(stimulus))
+    return built
+
+
+def _generate(mesh, todo: list, *, level: float, direction: str, seed: int, profiler, reference,
+              fmpd_reference) -> dict:
+    """One group's stimuli: the JND noise at ``level``, the other methods matched to its MRMS; each written."""
+    from jnd.noise import NoiseOptions, add_noise, match_mrms
+
+    jnd_opts = NoiseOptions(method="jnd", level=level, direction=direction, seed=seed)
+    jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
+    jnd_m = reference.mrms(jnd_noise.mesh)
+    built = {}
+    for e in todo:
+        path = Path(e.stimulus_path)
+        if e.noise_method == "jnd":
+            noise, value = jnd_noise, jnd_m.mrms
+        else:
+            mr = match_mrms(mesh, e.noise_method, jnd_options=jnd_opts, profiler=profiler,
+                            jnd_noise=jnd_noise, reference=reference, jnd_mrms=jnd_m)
+            noise, value = mr.noise, mr.mrms.mrms
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_values(path, noise.mesh, {"magnitude": noise.magnitude})
+        built[e.stimulus] = BuiltStimulus(e.stimulus, True, value, noise.options.level,
+                                          fmpd_reference.distance(noise.mesh))
+    return built
 
 
 #: Mesh files a stimulus may be written as (the noisy mesh with a per-vertex 'magnitude' property).

@@ -89,10 +89,7 @@ class NoiseOptions:
             raise ValueError(f"method={self.method!r}: expected one of {', '.join(METHODS)}")
         if self.direction not in DIRECTIONS:
             raise ValueError(f"direction={self.direction!r}: expected one of {', '.join(DIRECTIONS)}")
-        level = float(self.level)
-        if not np.isfinite(level) or level < 0:
-            raise ValueError(f"level={self.level!r}: must be a finite number >= 0")
-        object.__setattr__(self, "level", level)
+        object.__setattr__(self, "level", checks.number("level", self.level, lo=0))
         checks.integer("seed", self.seed, lo=0)
         check_n_lights(self.n_lights)
         checks.number("upper_bound", self.upper_bound, lo=0, lo_open=True, allow_none=True)

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import checks
+
 
 # --------------------------------------------------------------------------- formulas (numba-compilable)
 
@@ -43,10 +45,8 @@ def detection_probability_formula(delta_c, threshold, beta):
 
 
 def _check_positive(owner: str, name: str, value: float) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{owner}.{name}={value!r}: must be a finite number > 0")
-    return value
+    """A model parameter: a finite number > 0 (the message shows it as a float: ``csf.f0=-1.0``)."""
+    return checks.number(f"{owner}.{name}", checks.real(f"{owner}.{name}", value), lo=0, lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from checks import real
 from quest.grid import grid_step, likelihood, warn_clamped
-from quest.params import finite_number
 from quest.quest import Quest
 
 #: Psychtoolbox's beta grid: ``2**(i/4)`` for ``i = 1..16``.
@@ -103,8 +103,8 @@ def beta_analysis(quest: Quest, *, grain: float = 0.02, range: float = 5.0) -> B
     """
     if not isinstance(quest, Quest):
         raise TypeError(f"quest={quest!r}: must be a quest.Quest")
-    grain = finite_number("grain", grain)
-    range_ = finite_number("range", range)
+    grain = real("grain", grain, finite=True)
+    range_ = real("range", range, finite=True)
     base = replace(quest.params, grain=grain, range=range_, min_intensity=None, max_intensity=None)
     params = [replace(base, beta=b) for b in BETA_GRID]
     t_guess, half = base.t_guess, base.dim // 2

@@ -7,7 +7,7 @@ from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
-from quest.params import finite_number
+from checks import real
 from quest.psychometric import p_yes
 
 
@@ -41,7 +41,7 @@ class SimulatedYesNoObserver:
 
     def __post_init__(self) -> None:
         for name in ("threshold", "beta", "gamma", "lapse"):
-            object.__setattr__(self, name, finite_number(name, getattr(self, name)))
+            object.__setattr__(self, name, real(name, getattr(self, name), finite=True))
         if self.threshold <= 0:
             raise ValueError(f"threshold={self.threshold!r}: must be > 0 (a linear contrast)")
         if self.beta <= 0:
@@ -74,7 +74,7 @@ class SimulatedYesNoObserver:
         """
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng={rng!r}: must be a numpy.random.Generator")
-        value = finite_number("contrast", contrast)
+        value = real("contrast", contrast, finite=True)
         if value < 0:
             raise ValueError(f"contrast={contrast!r}: must be >= 0")
         return bool(rng.random() < self.p_yes(value))

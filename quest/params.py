@@ -3,36 +3,16 @@
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import KW_ONLY, dataclass
 from functools import cached_property
 
+from checks import real
 from quest.weibull import PsychometricTable, psychometric_table
 
 #: Psychtoolbox's number of grid steps when ``range`` is not given (QuestCreate: ``dim=500``).
 DEFAULT_DIM = 500
 #: Largest grid we build (``range / grain`` steps); beyond it the arrays stop being cheap.
 MAX_DIM = 2_000_000
-
-
-def real_number(name: str, value, *, allow_none: bool = False) -> float | None:
-    """``value`` as a float, or a ValueError naming ``name`` if it is not a real number.
-
-    Booleans are refused (``True`` is not an intensity).  NaN passes; callers check finiteness.
-    """
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name}={value!r}: must be a real number")
-    return float(value)
-
-
-def finite_number(name: str, value, *, allow_none: bool = False) -> float | None:
-    """:func:`real_number`, also refusing NaN and infinities."""
-    out = real_number(name, value, allow_none=allow_none)
-    if out is not None and not math.isfinite(out):
-        raise ValueError(f"{name}={value!r}: must be finite")
-    return out
 
 
 @dataclass(frozen=True)
@@ -80,9 +60,9 @@ class QuestParams:
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
         for name in ("t_guess", "t_guess_sd", "p_threshold", "beta", "delta", "gamma", "grain"):
-            put(name, finite_number(name, getattr(self, name)))
+            put(name, real(name, getattr(self, name), finite=True))
         for name in ("range", "min_intensity", "max_intensity"):
-            put(name, finite_number(name, getattr(self, name), allow_none=True))
+            put(name, real(name, getattr(self, name), finite=True, allow_none=True))
         if self.t_guess_sd <= 0:
             raise ValueError(f"t_guess_sd={self.t_guess_sd!r}: must be > 0")
         if self.beta <= 0:

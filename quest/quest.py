@@ -31,8 +31,9 @@ from typing import Iterable, Literal
 
 import numpy as np
 
+from checks import real
 from quest.grid import grid_step, likelihood, warn_clamped
-from quest.params import QuestParams, real_number
+from quest.params import QuestParams
 
 #: Placement rules of :meth:`Quest.next_intensity`: Pelli 1987 (quantile, Psychtoolbox's
 #: favourite), King-Smith et al. 1994 (mean), Watson & Pelli 1983 (mode).
@@ -200,7 +201,7 @@ class Quest:
             gamma = 0).  The state is left unchanged.
         """
         r = check_response(response)
-        value = real_number("intensity", intensity)
+        value = real("intensity", intensity)
         if math.isnan(value):
             raise ValueError(f"intensity={intensity!r}: must not be NaN")
         p = self._params
@@ -242,7 +243,7 @@ class Quest:
         """
         if q is None:
             q = self.quantile_order
-        q = real_number("q", q)
+        q = real("q", q)
         if not 0 <= q <= 1:
             raise ValueError(f"q={q!r}: must be in [0, 1]")
         cdf = np.cumsum(self._pdf)
@@ -263,7 +264,7 @@ class Quest:
         -------
         (float, float), log10 intensity
         """
-        lo_f, hi_f = real_number("lo", lo), real_number("hi", hi)
+        lo_f, hi_f = real("lo", lo), real("hi", hi)
         if not 0 <= lo_f <= 1:
             raise ValueError(f"lo={lo!r}: must be in [0, 1]")
         if not 0 <= hi_f <= 1:
@@ -290,7 +291,7 @@ class Quest:
 
     def pdf_at(self, t: float) -> float:
         """Posterior probability of the grid point nearest ``t`` (QuestPdf; clamped to the grid)."""
-        t = real_number("t", t)
+        t = real("t", t)
         if math.isnan(t):
             raise ValueError(f"t={t!r}: must not be NaN")
         step, _ = grid_step(t, t_guess=self._params.t_guess, grain=self._params.grain, half=self._half)
@@ -383,23 +384,7 @@ class Quest:
     @classmethod
     def from_dict(cls, data: dict) -> Quest:
         """Rebuild from :meth:`to_dict`'s output by replaying its trials."""
-        if not isinstance(data, dict):
-            raise ValueError(f"data={data!r}: must be a dict written by Quest.to_dict")
-        version = data.get("schema_version")
-        if version != SCHEMA_VERSION:
-            raise ValueError(f"schema_version={version!r}: must be {SCHEMA_VERSION}")
-        if data.get("type") != "quest.Quest":
-            raise ValueError(f"type={data.get('type')!r}: must be 'quest.Quest'")
-        expected = {"schema_version", "type", "params", "trials"}
-        if set(data) != expected:
-            raise ValueError(
-                f"keys={sorted(data)!r}: must be exactly {sorted(expected)!r}"
-            )
-        params, trials = data["params"], data["trials"]
-        if not isinstance(params, dict):
-            raise ValueError(f"params={params!r}: must be a dict")
-        if not isinstance(trials, list):
-            raise ValueError(f"trials={trials!r}: must be a list of [intensity, response] pairs")
+        params, trials = record_parts(data, kind="Quest", version=SCHEMA_VERSION, body="params", pair="intensity")
         try:
             quest = cls.from_params(QuestParams(**params))
         except TypeError as exc:
@@ -424,6 +409,29 @@ class Quest:
             f"Quest(t_guess={self._params.t_guess!r}, t_guess_sd={self._params.t_guess_sd!r}, "
             f"n_trials={self.n_trials}, mean={self.mean():.4f}, sd={self.sd():.4f})"
         )
+
+
+def record_parts(data, *, kind: str, version: int, body: str, pair: str) -> tuple[dict, list]:
+    """``(data[body], data["trials"])`` of a record written by ``kind.to_dict``, its envelope checked.
+
+    The envelope is ``{"schema_version": version, "type": "quest.<kind>", body: {...}, "trials": [...]}``
+    (exactly these keys); ``pair`` names the first item of a trial in the message (``intensity``).
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"data={data!r}: must be a dict written by {kind}.to_dict")
+    if data.get("schema_version") != version:
+        raise ValueError(f"schema_version={data.get('schema_version')!r}: must be {version}")
+    if data.get("type") != f"quest.{kind}":
+        raise ValueError(f"type={data.get('type')!r}: must be 'quest.{kind}'")
+    expected = {"schema_version", "type", body, "trials"}
+    if set(data) != expected:
+        raise ValueError(f"keys={sorted(data)!r}: must be exactly {sorted(expected)!r}")
+    inner, trials = data[body], data["trials"]
+    if not isinstance(inner, dict):
+        raise ValueError(f"{body}={inner!r}: must be a dict")
+    if not isinstance(trials, list):
+        raise ValueError(f"trials={trials!r}: must be a list of [{pair}, response] pairs")
+    return inner, trials
 
 
 __all__ = ["Quest", "Method", "METHODS", "SCHEMA_VERSION", "check_response", "check_method"]

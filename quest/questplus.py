@@ -19,7 +19,7 @@ from typing import Iterable
 import numpy as np
 
 from quest.psychometric import SCALES, Scale, p_yes
-from quest.quest import check_response
+from quest.quest import check_response, record_parts
 
 #: Parameter axes of the posterior, in order.
 PARAMETERS: tuple[str, ...] = ("threshold", "slope", "false_alarm_rate", "lapse_rate")
@@ -362,20 +362,8 @@ class QuestPlus:
     @classmethod
     def from_dict(cls, data: dict) -> QuestPlus:
         """Rebuild from :meth:`to_dict`'s output by replaying its trials."""
-        if not isinstance(data, dict):
-            raise ValueError(f"data={data!r}: must be a dict written by QuestPlus.to_dict")
-        if data.get("schema_version") != SCHEMA_VERSION:
-            raise ValueError(f"schema_version={data.get('schema_version')!r}: must be {SCHEMA_VERSION}")
-        if data.get("type") != "quest.QuestPlus":
-            raise ValueError(f"type={data.get('type')!r}: must be 'quest.QuestPlus'")
-        expected = {"schema_version", "type", "settings", "trials"}
-        if set(data) != expected:
-            raise ValueError(f"keys={sorted(data)!r}: must be exactly {sorted(expected)!r}")
-        settings, trials = data["settings"], data["trials"]
-        if not isinstance(settings, dict):
-            raise ValueError(f"settings={settings!r}: must be a dict")
-        if not isinstance(trials, list):
-            raise ValueError(f"trials={trials!r}: must be a list of [stimulus, response] pairs")
+        settings, trials = record_parts(data, kind="QuestPlus", version=SCHEMA_VERSION, body="settings",
+                                        pair="stimulus")
         try:
             return cls.replay(trials, **settings)
         except TypeError as exc:

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import math
-import numbers
 
-from quest.params import real_number
+from checks import integer, real
 from quest.quest import Method, Quest, check_method
 
 
@@ -57,17 +56,14 @@ class QuestStaircase:
                 "n_trials=None, stop_sd=None: give n_trials and/or stop_sd, "
                 "otherwise the staircase never stops"
             )
-        if n_trials is not None and (
-            isinstance(n_trials, bool) or not isinstance(n_trials, numbers.Integral) or n_trials < 1
-        ):
-            raise ValueError(f"n_trials={n_trials!r}: must be an integer >= 1 (or None)")
+        n_trials = integer("n_trials", n_trials, lo=1, strict=True, allow_none=True)
         if stop_sd is not None:
-            value = real_number("stop_sd", stop_sd)
+            value = real("stop_sd", stop_sd)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"stop_sd={stop_sd!r}: must be finite and > 0 (or None)")
             stop_sd = value
         self._quest = quest
-        self._n_trials = None if n_trials is None else int(n_trials)
+        self._n_trials = n_trials
         self._stop_sd = stop_sd
         self._method = check_method(method)
 

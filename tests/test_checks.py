@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import checks
-from checks import CheckError, input_file, integer, memory_budget, number, one_of, output_path
+from checks import CheckError, input_file, integer, memory_budget, number, one_of, output_path, real
 
 
 def test_docstring_examples():
@@ -105,3 +105,32 @@ def test_memory_budget():
     assert memory_budget("--samples 10", 10.0, limit_bytes=100) == 10.0
     with pytest.raises(CheckError, match=r"^--samples 1e12: would need about .* GiB, above the limit of 4 GiB \(lower it\)$"):
         memory_budget("--samples 1e12", 1e12 * 24, limit_bytes=4 * 2**30, hint="lower it")
+
+
+@pytest.mark.parametrize("value, expected", [(3, 3.0), (0.25, 0.25), (np.float32(0.5), 0.5), (np.int64(-2), -2.0)])
+def test_real_accepts_number_objects(value, expected):
+    out = real("x", value)
+    assert out == expected and type(out) is float
+
+
+@pytest.mark.parametrize("value", ["0.5", True, None, [1.0], 1j])
+def test_real_refuses_text_bools_and_non_reals(value):
+    with pytest.raises(CheckError, match=r"^x=.*: must be a real number$"):
+        real("x", value)
+
+
+def test_real_nan_passes_unless_finite():
+    assert math.isnan(real("x", float("nan")))
+    assert real("x", float("inf")) == float("inf")
+    with pytest.raises(CheckError, match=r"^x=nan: must be finite$"):
+        real("x", float("nan"), finite=True)
+    with pytest.raises(CheckError, match=r"^x=-inf: must be finite$"):
+        real("x", float("-inf"), finite=True)
+    assert real("x", None, allow_none=True) is None
+
+
+@pytest.mark.parametrize("value", [2.0, "2", True])
+def test_integer_strict_refuses_floats_and_text(value):
+    with pytest.raises(CheckError, match=r"^n=.*: must be an integer >= 1"):
+        integer("n", value, lo=1, strict=True)
+    assert integer("n", np.int64(2), lo=1, strict=True) == 2

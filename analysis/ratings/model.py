@@ -221,9 +221,6 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
     ValueError
         Fewer than 2 methods, or a method without every level x direction cell of the others.
     """
-    from statsmodels.regression.mixed_linear_model import MixedLM
-    from statsmodels.tools.sm_exceptions import ConvergenceWarning
-
     t = table.reset_index(drop=True)
     x, names, factors, cells, lights = _design(t)
     if len(factors["method"]) < 2:
@@ -236,8 +233,45 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
         missing = [c for c in grid if c not in set(cells)]
         notes.append(f"{len(missing)} method x level x direction cells have no rating (first: {missing[0]}); "
                      "the factorial tests are left out and a contrast uses the cells both methods have")
-    y = t[column].to_numpy(dtype=float)
-    model = MixedLM(y, x, groups=np.zeros(len(t)), exog_re=np.zeros((len(t), 0)), exog_vc=vc)
+    res = _fit_reml(t[column].to_numpy(dtype=float), x, vc, notes)
+    beta = np.asarray(res.fe_params, dtype=float)
+    cov = np.asarray(res.cov_params(), dtype=float)[: len(beta), : len(beta)]
+    vcomp = dict(zip(vc_names, np.asarray(res.vcomp, dtype=float).tolist()))
+    for name in vc_names:
+        if vcomp[name] <= 1e-8 * max(res.scale, 1e-12):
+            notes.append(f"the {name} variance is estimated at 0 (on the boundary)")
+    variances = {**vcomp, "residual": float(res.scale)}
+    total_sd = math.sqrt(sum(max(v, 0.0) for v in variances.values()))
+    zq = stats.norm.ppf(0.5 + level / 2)
+    fixed = pd.DataFrame({"name": names, "estimate": beta, "se": np.sqrt(np.diag(cov))})
+
+    means = _CellMeans(cells, beta, cov)
+    methods = factors["method"]
+    marginal = pd.DataFrame([means.marginal_mean(m, means.common(*methods) or means.common(m)) for m in methods])
+    contrasts = _pairwise_contrasts(means, methods, total_sd=total_sd, zq=zq)
+    main = next((c for c in contrasts if (c.first, c.second) == MAIN_CONTRAST), None)
+    tests = _factorial_tests(means, factors, grid) if complete else []
+    simple = _simple_contrasts(means, factors, zq=zq)
+
+    terms = " x ".join(f if f != "method" else "noise method" for f in factors)
+    formula = (f"score ~ {terms}" + (" + light" if len(lights) > 1 else "") + " + (1 | participant) + (1 | reference)"
+               + (" + (1 | participant:method) + (1 | reference:method)" if random_method_effects else ""))
+    return MixedModelResult(formula, len(t), int(t["participant"].nunique()), int(t["reference"].nunique()),
+                            variances, fixed, marginal, tuple(tests), contrasts, main, tuple(simple),
+                            bool(res.converged), tuple(notes))
+
+
+def _fit_reml(y: np.ndarray, x: np.ndarray, vc: dict, notes: list):
+    """The REML fit of one group of crossed variance components (lbfgs, then bfgs, then powell).
+
+    The optimisers' warnings become ``notes`` (appended to, each once): numpy's numerical warnings
+    inside the line searches are only counted (and noted if the fit did not converge), and an earlier
+    optimiser's failure is dropped when the last one converged.
+    """
+    from statsmodels.regression.mixed_linear_model import MixedLM
+    from statsmodels.tools.sm_exceptions import ConvergenceWarning
+
+    model = MixedLM(y, x, groups=np.zeros(len(y)), exog_re=np.zeros((len(y), 0)), exog_vc=vc)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = model.fit(reml=True, method=["lbfgs", "bfgs", "powell"])
@@ -253,89 +287,93 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
             notes.append(text)
     if numeric and not res.converged:
         notes.append(f"{numeric} numerical warnings in the optimiser")
-    beta = np.asarray(res.fe_params, dtype=float)
-    cov = np.asarray(res.cov_params(), dtype=float)[: len(beta), : len(beta)]
-    vcomp = dict(zip(vc_names, np.asarray(res.vcomp, dtype=float).tolist()))
-    for name in vc_names:
-        if vcomp[name] <= 1e-8 * max(res.scale, 1e-12):
-            notes.append(f"the {name} variance is estimated at 0 (on the boundary)")
-    variances = {**vcomp, "residual": float(res.scale)}
-    total_sd = math.sqrt(sum(max(v, 0.0) for v in variances.values()))
-    zq = stats.norm.ppf(0.5 + level / 2)
-    se_all = np.sqrt(np.diag(cov))
-    fixed = pd.DataFrame({"name": names, "estimate": beta, "se": se_all})
+    return res
 
-    cell_index = {c: k for k, c in enumerate(cells)}
-    methods = factors["method"]
-    inner = [c[1:] for c in cells]  # level(, direction) of each cell
 
-    def marginal_row(method, common) -> np.ndarray:
-        row = np.zeros(len(beta))
+class _CellMeans:
+    """Linear combinations of the cell-mean coefficients ``beta`` (covariance ``cov``): a method's mean
+    over given level(, direction) cells, and the estimate and standard error of ``c' beta``."""
+
+    def __init__(self, cells: list, beta: np.ndarray, cov: np.ndarray) -> None:
+        self.cells, self.beta, self.cov = cells, beta, cov
+        self.index = {c: k for k, c in enumerate(cells)}
+        self.inner = [c[1:] for c in cells]  # level(, direction) of each cell
+
+    def row(self, method, common) -> np.ndarray:
+        """The weights of ``method``'s mean over the ``common`` cells (equal weights)."""
+        row = np.zeros(len(self.beta))
         for rest in common:
-            row[cell_index[(method, *rest)]] = 1.0 / len(common)
+            row[self.index[(method, *rest)]] = 1.0 / len(common)
         return row
 
-    def common_cells(*ms):
-        sets = [{c[1:] for c in cells if c[0] == m} for m in ms]
-        return sorted(set.intersection(*sets), key=lambda r: inner.index(r))
+    def common(self, *methods) -> list:
+        """The level(, direction) cells every one of ``methods`` has, in the design's order."""
+        sets = [{c[1:] for c in self.cells if c[0] == m} for m in methods]
+        return sorted(set.intersection(*sets), key=lambda r: self.inner.index(r))
 
-    all_common = common_cells(*methods)
-    mm_rows = []
-    for m in methods:
-        row = marginal_row(m, all_common or common_cells(m))
-        mm_rows.append({"method": m, "mean": float(row @ beta), "se": float(math.sqrt(row @ cov @ row))})
-    marginal = pd.DataFrame(mm_rows)
+    def estimate(self, c: np.ndarray) -> tuple[float, float]:
+        """``(c' beta, sqrt(c' V c))``."""
+        return float(c @ self.beta), float(math.sqrt(c @ self.cov @ c))
 
+    def marginal_mean(self, method, common) -> dict:
+        mean, se = self.estimate(self.row(method, common))
+        return {"method": method, "mean": mean, "se": se}
+
+    def difference(self, a, b, common) -> tuple[float, float]:
+        """The estimate and standard error of ``a - b`` over the ``common`` cells."""
+        return self.estimate(self.row(a, common) - self.row(b, common))
+
+
+def _pairwise_contrasts(means: _CellMeans, methods, *, total_sd: float, zq: float) -> tuple:
+    """Every pair of methods (``jnd - uniform`` in that order), Wald z tests, Holm-corrected."""
     pairs = [(a, b) for a, b in itertools.combinations(methods, 2)]
     pairs = [(a, b) if (a, b) != MAIN_CONTRAST[::-1] else MAIN_CONTRAST for a, b in pairs]  # jnd - uniform, always
     raw = []
     for a, b in pairs:
-        common = common_cells(a, b)
+        common = means.common(a, b)
         if not common:
             raise ValueError(f"methods {a!r} and {b!r} share no level x direction cell: they cannot be compared")
-        c = marginal_row(a, common) - marginal_row(b, common)
-        est, se = float(c @ beta), float(math.sqrt(c @ cov @ c))
+        est, se = means.difference(a, b, common)
         z = est / se
         raw.append((a, b, est, se, z, float(2 * stats.norm.sf(abs(z)))))
     adjusted = holm([r[5] for r in raw])
-    contrasts = tuple(Contrast(a, b, est, se, z, p, float(ph), est / total_sd, est - zq * se, est + zq * se)
-                      for (a, b, est, se, z, p), ph in zip(raw, adjusted))
-    main = next((c for c in contrasts if (c.first, c.second) == MAIN_CONTRAST), None)
+    return tuple(Contrast(a, b, est, se, z, p, float(ph), est / total_sd, est - zq * se, est + zq * se)
+                 for (a, b, est, se, z, p), ph in zip(raw, adjusted))
 
+
+def _factorial_tests(means: _CellMeans, factors: dict, grid: list) -> list:
+    """Wald chi-square tests of every factorial term (method, level, direction, interactions) on the cell means."""
     tests = []
-    if complete:
-        sizes = [len(v) for v in factors.values()]
-        for r in range(1, len(sizes) + 1):
-            for term in itertools.combinations(range(len(sizes)), r):
-                parts = [_contrast_matrix(k) if i in term else np.full((1, k), 1.0 / k) for i, k in enumerate(sizes)]
-                if any(p.shape[0] == 0 for p in parts):
-                    continue
-                lcell = _kron_rows(parts)
-                lmat = np.zeros((lcell.shape[0], len(beta)))
-                for j, cell in enumerate(grid):
-                    lmat[:, cell_index[cell]] = lcell[:, j]
-                chi2, df, p = _wald(lmat, beta, cov)
-                tests.append(WaldTest(" x ".join(list(factors)[i] for i in term), chi2, df, p))
-
-    simple = []
-    if MAIN_CONTRAST[0] in methods and MAIN_CONTRAST[1] in methods:
-        a, b = MAIN_CONTRAST
-        for lv in factors["level"]:
-            common = [r for r in common_cells(a, b) if r[0] == lv]
-            if not common:
+    sizes = [len(v) for v in factors.values()]
+    for r in range(1, len(sizes) + 1):
+        for term in itertools.combinations(range(len(sizes)), r):
+            parts = [_contrast_matrix(k) if i in term else np.full((1, k), 1.0 / k) for i, k in enumerate(sizes)]
+            if any(p.shape[0] == 0 for p in parts):
                 continue
-            c = marginal_row(a, common) - marginal_row(b, common)
-            est, se = float(c @ beta), float(math.sqrt(c @ cov @ c))
-            simple.append({"contrast": f"{a} - {b}", "level": float(lv), "estimate": est, "se": se,
-                           "ci_low": est - zq * se, "ci_high": est + zq * se,
-                           "p": float(2 * stats.norm.sf(abs(est / se)))})
+            lcell = _kron_rows(parts)
+            lmat = np.zeros((lcell.shape[0], len(means.beta)))
+            for j, cell in enumerate(grid):
+                lmat[:, means.index[cell]] = lcell[:, j]
+            chi2, df, p = _wald(lmat, means.beta, means.cov)
+            tests.append(WaldTest(" x ".join(list(factors)[i] for i in term), chi2, df, p))
+    return tests
 
-    terms = " x ".join(f if f != "method" else "noise method" for f in factors)
-    formula = (f"score ~ {terms}" + (" + light" if len(lights) > 1 else "") + " + (1 | participant) + (1 | reference)"
-               + (" + (1 | participant:method) + (1 | reference:method)" if random_method_effects else ""))
-    return MixedModelResult(formula, len(t), int(t["participant"].nunique()), int(t["reference"].nunique()),
-                            variances, fixed, marginal, tuple(tests), contrasts, main, tuple(simple),
-                            bool(res.converged), tuple(notes))
+
+def _simple_contrasts(means: _CellMeans, factors: dict, *, zq: float) -> list:
+    """The main contrast (``jnd - uniform``) at each noise level, when both methods are in the data."""
+    a, b = MAIN_CONTRAST
+    if a not in factors["method"] or b not in factors["method"]:
+        return []
+    simple = []
+    for lv in factors["level"]:
+        common = [r for r in means.common(a, b) if r[0] == lv]
+        if not common:
+            continue
+        est, se = means.difference(a, b, common)
+        simple.append({"contrast": f"{a} - {b}", "level": float(lv), "estimate": est, "se": se,
+                       "ci_low": est - zq * se, "ci_high": est + zq * se,
+                       "p": float(2 * stats.norm.sf(abs(est / se)))})
+    return simple
 
 
 def _p(p: float) -> str:

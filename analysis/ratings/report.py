@@ -14,13 +14,14 @@ Every number is seeded (``RatingOptions.seed``): the same folder gives the same 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
 from checks import integer, one_of
+
+from ..json_values import strict_json
 
 from .agreement import Agreement, agreement
 from .measures import MeasureCorrelation, correlations_report, measure_correlations
@@ -130,21 +131,6 @@ class RatingsReport:
         out += self.agreement.report()
         out += correlations_report(list(self.measures))
         return out
-
-
-def strict_json(obj):
-    """``obj`` with every NaN or infinite float replaced by None, numpy scalars as Python ones."""
-    if isinstance(obj, dict):
-        return {str(k): strict_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [strict_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [strict_json(v) for v in obj.tolist()]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def merge_measures(table: pd.DataFrame, measures: pd.DataFrame | None) -> pd.DataFrame:

@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import re
 import sys
 
+import checks
+from analysis.json_values import strict_json
+from checks import CheckError
 from jnd.display import DEFAULT_FOV_DEG, DEFAULT_VIEWING_DISTANCE_CM, PAPER_DIAGONAL_IN, Display
 from jnd.errors import JndlabError
 from jnd.lighting import DEFAULT_LIGHT_BAND, DEFAULT_N_LIGHTS, parse_light, parse_light_band
@@ -25,24 +27,28 @@ def screen_size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
-def positive_float(text: str) -> float:
+def parse_argument(text: str, check, expected: str, *, option: str | None = None):
+    """``check(text)`` (a :mod:`checks` function) for an argparse ``type=``, its refusal as one line.
+
+    argparse prefixes the option (``argument --lights: '0': expected a whole number > 0``), which a
+    type function does not know; ``expected`` says what is allowed; ``option`` names it once more at
+    the start of the message (``argument --trace: --trace '-3': ...``), for errors quoted on their own.
+    """
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number > 0")
-    return value
+        return check(text)
+    except CheckError:
+        prefix = "" if option is None else f"{option} "
+        raise argparse.ArgumentTypeError(f"{prefix}{text!r}: expected {expected}") from None
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (``--distance-cm 50``)."""
+    return parse_argument(text, lambda t: checks.number("value", t, lo=0, lo_open=True), "a finite number > 0")
 
 
 def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number > 0")
-    return value
+    """A whole number > 0 (``--lights 64``)."""
+    return parse_argument(text, lambda t: checks.integer("value", t, lo=1), "a whole number > 0")
 
 
 def light_spec(text: str):
@@ -167,25 +173,6 @@ def print_json(obj) -> None:
     """Print ``obj`` as strict JSON: NaN and infinities become ``null`` (JSON has no such numbers)."""
     json.dump(strict_json(obj), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
-
-
-def strict_json(o):
-    """``o`` with numpy values as Python ones and every non-finite float as None."""
-    import numpy as np
-
-    if isinstance(o, dict):
-        return {k: strict_json(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [strict_json(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return strict_json(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if o is None or isinstance(o, (str, int, float, bool)):
-        return o
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 # --------------------------------------------------------------------------- mesh input (orientation)

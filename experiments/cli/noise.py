@@ -49,15 +49,10 @@ def _with_suffix(text: str) -> str:
     return text + ".ply" if text and Path(text).suffix == "" else text
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
+def _check_args(args):
+    """Check every option (in place, to its canonical value) and the output path, before any computation."""
     import checks
-    from jnd.mrms import MrmsReference, check_samples
-    from jnd.noise import NoiseOptions, add_noise, match_mrms
-
-    from ..outputs import write_values
-    from .common import load_mesh_arg, orientation_json, print_json, profiler_from_args
+    from jnd.mrms import check_samples
 
     args.method = checks.one_of("--method", args.method, ("jnd", "roughness", "uniform"))
     args.direction = checks.one_of("--direction", args.direction, ("normal", "random"))
@@ -68,36 +63,89 @@ def run(args: argparse.Namespace) -> int:
     args.mrms_ratio = checks.number("--mrms-ratio", "0.95" if args.mrms_ratio is None else args.mrms_ratio,
                                     lo=0, lo_open=True, hi=1)
     args.samples = check_samples("--samples", args.samples)
-    out = checks.output_path("-o", _with_suffix(args.output), overwrite=args.overwrite, suffixes=(".ply",))
+    return checks.output_path("-o", _with_suffix(args.output), overwrite=args.overwrite, suffixes=(".ply",))
+
+
+def _matched(args, mesh, profiler, reference, common: dict):
+    """``--match-mrms``: the JND noise and the uniform and roughness noises matched to its MRMS.
+
+    Returns ``(results, table, largest, resolved)``: per method its noise and MRMS, the table of
+    levels and MRMS, the method of largest MRMS, and whether the JND noise's lead over each is larger
+    than twice their combined sampling error.
+    """
+    import numpy as np
+
+    from jnd.noise import NoiseOptions, add_noise, match_mrms
+
+    jnd_opts = NoiseOptions(method="jnd", level=args.level, **common)
+    jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
+    jnd_m = reference.mrms(jnd_noise.mesh)
+    results = {"jnd": (jnd_noise, jnd_m)}
+    for method in ("uniform", "roughness"):
+        mr = match_mrms(mesh, method, jnd_options=jnd_opts, ratio=args.mrms_ratio, profiler=profiler, jnd_mrms=jnd_m,
+                        jnd_noise=jnd_noise, reference=reference)
+        results[method] = (mr.noise, mr.mrms)
+        if not mr.converged:
+            print(f"jndlab noise: warning: {method} noise reached MRMS {mr.mrms.mrms:.4g}, not the target "
+                  f"{mr.target:.4g}, in {mr.iterations} iterations", file=sys.stderr)
+    table = {method: {"beta": nz.options.level, "mrms": mm.mrms, "mrms_stderr": mm.stderr}
+             for method, (nz, mm) in results.items()}
+    largest = max(table, key=lambda k: table[k]["mrms"])
+    j = table["jnd"]
+    resolved = all(j["mrms"] - table[m]["mrms"] > 2.0 * float(np.hypot(j["mrms_stderr"], table[m]["mrms_stderr"]))
+                   for m in ("uniform", "roughness"))
+    return results, table, largest, resolved
+
+
+def _print_summary(args, out, noise, mrms_result, mag, match: dict | None) -> None:
+    """The human-readable summary (without ``--json``)."""
+    import numpy as np
+
+    units = {"jnd": "(dimensionless)", "uniform": "model units", "roughness": "model units per radian"}
+    print(f"{args.mesh}: {args.method} noise along the {args.direction} direction, seed {args.seed}, "
+          f"beta = {noise.options.level:.6g} {units[args.method]}")
+    print(f"displacement magnitude (model units): min {mag.min():.4g}, median {np.median(mag):.4g}, max {mag.max():.4g}")
+    if noise.counts.get("at_bound"):
+        print(f"{noise.counts['at_bound']} vertices invisible up to the search bound: displaced by beta times the bound")
+    if match is not None:
+        print(f"MRMS matching at JND level {args.level:g} (target: {args.mrms_ratio:g} x the JND noise's MRMS; "
+              f"{mrms_result.n_samples} samples per mesh):")
+        for method in ("jnd", "roughness", "uniform"):
+            row = match["methods"][method]
+            print(f"  {method:9s} beta = {row['beta']:.6g}  MRMS = {row['mrms']:.6g} +- {row['mrms_stderr']:.2g}")
+        print(f"largest MRMS: {match['largest_mrms']}")
+        if not match["ordering_beyond_sampling_error"]:
+            print("note: the MRMS differences are within twice their sampling error; raise --samples to resolve "
+                  "the ordering")
+    else:
+        print(f"MRMS against the input: {mrms_result.mrms:.6g} +- {mrms_result.stderr:.2g} of the bounding-box "
+              f"diagonal ({mrms_result.n_samples} samples per mesh)")
+    print(f"wrote {out}")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from jnd.mrms import MrmsReference
+    from jnd.noise import NoiseOptions, add_noise
+
+    from ..outputs import write_values
+    from .common import load_mesh_arg, orientation_json, print_json, profiler_from_args
+
+    out = _check_args(args)
     mesh = load_mesh_arg(args)
     profiler = profiler_from_args(args, mesh)  # display, camera, model and --light-band
     common = dict(direction=args.direction, seed=args.seed, light=args.light, n_lights=args.lights)
     reference = MrmsReference(mesh, n_samples=args.samples, seed=0)
-    table = {}
+    match = None
     if args.match_mrms:
-        jnd_opts = NoiseOptions(method="jnd", level=args.level, **common)
-        jnd_noise = add_noise(mesh, options=jnd_opts, profiler=profiler)
-        jnd_m = reference.mrms(jnd_noise.mesh)
-        results = {"jnd": (jnd_noise, jnd_m)}
-        for method in ("uniform", "roughness"):
-            mr = match_mrms(mesh, method, jnd_options=jnd_opts, ratio=args.mrms_ratio, profiler=profiler, jnd_mrms=jnd_m,
-                            jnd_noise=jnd_noise, reference=reference)
-            results[method] = (mr.noise, mr.mrms)
-            if not mr.converged:
-                print(f"jndlab noise: warning: {method} noise reached MRMS {mr.mrms.mrms:.4g}, not the target "
-                      f"{mr.target:.4g}, in {mr.iterations} iterations", file=sys.stderr)
-        for method, (nz, mm) in results.items():
-            table[method] = {"beta": nz.options.level, "mrms": mm.mrms, "mrms_stderr": mm.stderr}
+        results, table, largest, resolved = _matched(args, mesh, profiler, reference, common)
         noise, mrms_result = results[args.method]
-        largest = max(table, key=lambda k: table[k]["mrms"])
-        # Is the JND mesh's lead larger than twice the combined sampling error of each comparison?
-        j = table["jnd"]
-        resolved = all(j["mrms"] - table[m]["mrms"] > 2.0 * float(np.hypot(j["mrms_stderr"], table[m]["mrms_stderr"]))
-                       for m in ("uniform", "roughness"))
+        match = {"jnd_level": args.level, "ratio": args.mrms_ratio, "methods": table,
+                 "largest_mrms": largest, "ordering_beyond_sampling_error": resolved}
     else:
         noise = add_noise(mesh, options=NoiseOptions(method=args.method, level=args.level, **common), profiler=profiler)
         mrms_result = reference.mrms(noise.mesh)
-        largest = None
     ref = profiler.topology.file_to_merged >= 0
     values = {
         "magnitude": noise.magnitude,
@@ -106,45 +154,25 @@ def run(args: argparse.Namespace) -> int:
     }
     write_values(out, noise.mesh, values, overwrite=args.overwrite)
     mag = noise.magnitude[ref]
-    summary = {
-        "mesh": str(args.mesh),
-        "orientation": orientation_json(mesh),
-        "output": str(out),
-        "method": args.method,
-        "beta": noise.options.level,
-        "direction": args.direction,
-        "seed": args.seed,
-        "light": args.light if isinstance(args.light, str) else list(map(float, args.light)),
-        "magnitude_min": float(mag.min()),
-        "magnitude_median": float(np.median(mag)),
-        "magnitude_max": float(mag.max()),
-        "jnd_search": noise.counts,
-        "mrms": mrms_result.to_dict(),
-    }
-    if args.match_mrms:
-        summary["match_mrms"] = {"jnd_level": args.level, "ratio": args.mrms_ratio, "methods": table,
-                                 "largest_mrms": largest, "ordering_beyond_sampling_error": resolved}
     if args.json:
+        summary = {
+            "mesh": str(args.mesh),
+            "orientation": orientation_json(mesh),
+            "output": str(out),
+            "method": args.method,
+            "beta": noise.options.level,
+            "direction": args.direction,
+            "seed": args.seed,
+            "light": args.light if isinstance(args.light, str) else list(map(float, args.light)),
+            "magnitude_min": float(mag.min()),
+            "magnitude_median": float(np.median(mag)),
+            "magnitude_max": float(mag.max()),
+            "jnd_search": noise.counts,
+            "mrms": mrms_result.to_dict(),
+        }
+        if match is not None:
+            summary["match_mrms"] = match
         print_json(summary)
         return 0
-    units = {"jnd": "(dimensionless)", "uniform": "model units", "roughness": "model units per radian"}
-    print(f"{args.mesh}: {args.method} noise along the {args.direction} direction, seed {args.seed}, "
-          f"beta = {noise.options.level:.6g} {units[args.method]}")
-    print(f"displacement magnitude (model units): min {mag.min():.4g}, median {np.median(mag):.4g}, max {mag.max():.4g}")
-    if noise.counts.get("at_bound"):
-        print(f"{noise.counts['at_bound']} vertices invisible up to the search bound: displaced by beta times the bound")
-    if args.match_mrms:
-        print(f"MRMS matching at JND level {args.level:g} (target: {args.mrms_ratio:g} x the JND noise's MRMS; "
-              f"{mrms_result.n_samples} samples per mesh):")
-        for method in ("jnd", "roughness", "uniform"):
-            row = table[method]
-            print(f"  {method:9s} beta = {row['beta']:.6g}  MRMS = {row['mrms']:.6g} +- {row['mrms_stderr']:.2g}")
-        print(f"largest MRMS: {largest}")
-        if not resolved:
-            print("note: the MRMS differences are within twice their sampling error; raise --samples to resolve "
-                  "the ordering")
-    else:
-        print(f"MRMS against the input: {mrms_result.mrms:.6g} +- {mrms_result.stderr:.2g} of the bounding-box "
-              f"diagonal ({mrms_result.n_samples} samples per mesh)")
-    print(f"wrote {out}")
+    _print_summary(args, out, noise, mrms_result, mag, match)
     return 0

@@ -5,19 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_mesh_args, add_model_args, add_search_args, add_viewing_args, positive_int
+import checks
+
+from .common import add_mesh_args, add_model_args, add_search_args, add_viewing_args, parse_argument, positive_int
 
 _OUTPUTS = (".ply", ".npy", ".csv")
 
 
 def _vertex_index(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--trace {text!r}: expected a vertex index (a whole number >= 0)") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--trace {text!r}: expected a vertex index (a whole number >= 0)")
-    return value
+    """``--trace V``: a vertex index."""
+    return parse_argument(text, lambda t: checks.integer("--trace", t, lo=0), "a vertex index (a whole number >= 0)",
+                          option="--trace")
 
 
 def register(sub) -> None:

@@ -21,6 +21,8 @@ import argparse
 import io
 from pathlib import Path
 
+import checks
+
 from .common import add_mesh_args, light_spec, positive_float, positive_int
 
 #: Colour-bar strip added to the right of a picture with values, pixels.
@@ -73,14 +75,12 @@ def register(sub) -> None:
 
 
 def _output_path(text: str, overwrite: bool) -> Path:
-    from checks import output_path
-
     out = Path(text) if text else None
     if out is not None and out.suffix == "" and out.name:
         out = out.with_suffix(".png")
     if out is not None and out.suffix.lower() != ".png":
         raise ValueError(f"-o {text}: expected a .png output")
-    return output_path("-o", "" if out is None else out, overwrite=overwrite)
+    return checks.output_path("-o", "" if out is None else out, overwrite=overwrite)
 
 
 def _value_range(text):
@@ -88,8 +88,8 @@ def _value_range(text):
         return None
     parts = text.split(",")
     try:
-        lo, hi = (float(p) for p in parts)
-    except ValueError:
+        lo, hi = (checks.number("--range", p) for p in parts)
+    except ValueError:  # a checks.CheckError, or not two parts
         raise ValueError(f"--range {text!r}: expected two numbers LO,HI") from None
     if not lo < hi:
         raise ValueError(f"--range {text!r}: LO must be below HI")
@@ -135,59 +135,51 @@ def _with_colourbar(image, *, cmap_name: str, value_range, label: str, backgroun
     return buf.getvalue()
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from jnd.display import DEFAULT_FOV_DEG, Camera
+def _transfer_from_args(args):
+    """The display transfer (``--calibration`` file or ``--gamma``) and the output bit depth."""
     from jnd.errors import JndlabError
-    from jnd.lighting import resolve_light
-    from jnd.mesh import read_vertex_property
-
-    from ..outputs import atomic_write_bytes
-    from .common import load_mesh_arg, orientation_json, print_json
-
-    out = _output_path(args.output, args.overwrite)
-    if isinstance(args.light, str) and args.light == "independent":
-        raise ValueError("--light independent: a picture needs one light (front, top-left or X,Y,Z)")
-    value_range = _value_range(args.range)
-    mesh = load_mesh_arg(args)
-    camera = Camera.framing(mesh.bounds(), fov_deg=args.fov_deg or DEFAULT_FOV_DEG, distance=args.camera_distance,
-                            viewport_px=(args.width, args.height))
-    light = resolve_light(args.light, camera)
-
     from stimuli.transfer import Calibration, GammaTransfer
 
-    if args.calibration:
-        from checks import input_file
+    if not args.calibration:
+        return GammaTransfer(args.gamma), 8
+    cal_path = checks.input_file("a calibration file", args.calibration)
+    try:
+        text = cal_path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise JndlabError(f"{cal_path}: cannot read ({exc.strerror or exc})") from None
+    transfer = Calibration.from_json(text, source=str(cal_path))
+    return transfer, transfer.bits
 
-        cal_path = input_file("a calibration file", args.calibration)
-        try:
-            text = cal_path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise JndlabError(f"{cal_path}: cannot read ({exc.strerror or exc})") from None
-        transfer = Calibration.from_json(text, source=str(cal_path))
-        bits = transfer.bits
-    else:
-        transfer = GammaTransfer(args.gamma)
-        bits = 8
 
-    values = colormap = None
-    if args.values:
-        values = read_vertex_property(args.values, args.property)
-        if values.shape[0] != mesh.n_vertices:
-            raise JndlabError(f"{args.values}: {values.shape[0]} vertices, but {args.mesh} has {mesh.n_vertices}")
-        import matplotlib
+def _values_from_args(args, mesh, value_range):
+    """``--values``: the per-vertex values, the colour map's 256 RGB rows and the value range (by default
+    the values' own over the referenced vertices); all None without ``--values``."""
+    import numpy as np
 
-        if args.colormap not in matplotlib.colormaps:
-            raise ValueError(f"--colormap {args.colormap!r}: not a matplotlib colour map (e.g. viridis, magma, jet)")
-        colormap = matplotlib.colormaps[args.colormap](np.linspace(0.0, 1.0, 256))[:, :3]
-        used = values[np.unique(mesh.faces)]
-        if value_range is None and np.all(np.isfinite(used)):
-            value_range = (float(used.min()), float(used.max()))
-            if value_range[0] == value_range[1]:
-                value_range = (value_range[0] - 0.5, value_range[1] + 0.5)
-    ambient = args.ambient if args.ambient is not None else (VALUES_AMBIENT if values is not None else 0.0)
+    from jnd.errors import JndlabError
+    from jnd.mesh import read_vertex_property
 
+    if not args.values:
+        return None, None, value_range
+    values = read_vertex_property(args.values, args.property)
+    if values.shape[0] != mesh.n_vertices:
+        raise JndlabError(f"{args.values}: {values.shape[0]} vertices, but {args.mesh} has {mesh.n_vertices}")
+    import matplotlib
+
+    if args.colormap not in matplotlib.colormaps:
+        raise ValueError(f"--colormap {args.colormap!r}: not a matplotlib colour map (e.g. viridis, magma, jet)")
+    colormap = matplotlib.colormaps[args.colormap](np.linspace(0.0, 1.0, 256))[:, :3]
+    used = values[np.unique(mesh.faces)]
+    if value_range is None and np.all(np.isfinite(used)):
+        value_range = (float(used.min()), float(used.max()))
+        if value_range[0] == value_range[1]:
+            value_range = (value_range[0] - 0.5, value_range[1] + 0.5)
+    return values, colormap, value_range
+
+
+def _draw(args, mesh, camera, light, *, transfer, bits: int, ambient: float, values, value_range, colormap):
+    """The picture, drawn offscreen (EGL) as ``(height, width, 3)`` uint8."""
+    from jnd.errors import JndlabError
     from stimuli.render import Renderer
 
     try:
@@ -200,9 +192,57 @@ def run(args: argparse.Namespace) -> int:
         raise JndlabError(f"cannot create an offscreen OpenGL context (EGL): {exc}") from None
     try:
         renderer.draw(mesh, camera, light, values=values, value_range=value_range, colormap=colormap)
-        image = renderer.read_image()
+        return renderer.read_image()
     finally:
         renderer.release()
+
+
+def _summary(args, out, mesh, camera, light, *, transfer, bits: int, ambient: float, values, value_range) -> dict:
+    """The ``--json`` document: what was drawn, with the matrices to reproduce it."""
+    from .common import orientation_json
+
+    return {
+        "mesh": str(args.mesh),
+        "orientation": orientation_json(mesh),
+        "output": str(out),
+        "viewport_px": [0, 0, args.width, args.height],
+        "view_matrix": camera.view_matrix(),
+        "projection_matrix": camera.projection_matrix(),
+        "matrix_convention": "column vectors: clip = projection_matrix @ view_matrix @ [x, y, z, 1]",
+        "light_model": light,
+        "light": args.light if isinstance(args.light, str) else "model",
+        "camera": camera.to_dict(),
+        "transfer": transfer.to_dict(),
+        "output_bits": bits,
+        "samples": args.samples,
+        "dither": not args.no_dither,
+        "background": args.background,
+        "ambient": ambient,
+        "values": None if values is None else {"file": str(args.values), "property": args.property,
+                                               "range": list(value_range), "colormap": args.colormap},
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from jnd.display import DEFAULT_FOV_DEG, Camera
+    from jnd.lighting import resolve_light
+
+    from ..outputs import atomic_write_bytes
+    from .common import load_mesh_arg, print_json
+
+    out = _output_path(args.output, args.overwrite)
+    if isinstance(args.light, str) and args.light == "independent":
+        raise ValueError("--light independent: a picture needs one light (front, top-left or X,Y,Z)")
+    value_range = _value_range(args.range)
+    mesh = load_mesh_arg(args)
+    camera = Camera.framing(mesh.bounds(), fov_deg=args.fov_deg or DEFAULT_FOV_DEG, distance=args.camera_distance,
+                            viewport_px=(args.width, args.height))
+    light = resolve_light(args.light, camera)
+    transfer, bits = _transfer_from_args(args)
+    values, colormap, value_range = _values_from_args(args, mesh, value_range)
+    ambient = args.ambient if args.ambient is not None else (VALUES_AMBIENT if values is not None else 0.0)
+    image = _draw(args, mesh, camera, light, transfer=transfer, bits=bits, ambient=ambient, values=values,
+                  value_range=value_range, colormap=colormap)
 
     if values is not None:
         png = _with_colourbar(image, cmap_name=args.colormap, value_range=value_range, label=args.property,
@@ -212,26 +252,8 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(out, png, overwrite=args.overwrite)
 
     if args.json:
-        print_json({
-            "mesh": str(args.mesh),
-            "orientation": orientation_json(mesh),
-            "output": str(out),
-            "viewport_px": [0, 0, args.width, args.height],
-            "view_matrix": camera.view_matrix(),
-            "projection_matrix": camera.projection_matrix(),
-            "matrix_convention": "column vectors: clip = projection_matrix @ view_matrix @ [x, y, z, 1]",
-            "light_model": light,
-            "light": args.light if isinstance(args.light, str) else "model",
-            "camera": camera.to_dict(),
-            "transfer": transfer.to_dict(),
-            "output_bits": bits,
-            "samples": args.samples,
-            "dither": not args.no_dither,
-            "background": args.background,
-            "ambient": ambient,
-            "values": None if values is None else {"file": str(args.values), "property": args.property,
-                                                   "range": list(value_range), "colormap": args.colormap},
-        })
+        print_json(_summary(args, out, mesh, camera, light, transfer=transfer, bits=bits, ambient=ambient,
+                            values=values, value_range=value_range))
     else:
         print(f"wrote {out} ({args.width}x{args.height}{' + colour bar' if values is not None else ''})")
     return 0

@@ -9,19 +9,17 @@ from __future__ import annotations
 
 import argparse
 
-from .common import positive_int
+import checks
+
+from .common import parse_argument, positive_int
 
 EXIT_ABORTED = 3
 
 
 def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 0") from None
-    if not 0 <= value < 2**63:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number from 0 to 2**63 - 1")
-    return value
+    """``--seed``: what :func:`experiments.session.check_seed` accepts, given as text."""
+    return parse_argument(text, lambda t: checks.integer("--seed", t, lo=0, hi=2**63 - 1),
+                          "a whole number from 0 to 2**63 - 1")
 
 
 def register(sub) -> None:
