@@ -754,6 +754,36 @@ def _max_pairs(vertices, vertex_ptr, s, e):
     return mmax
 
 
+@numba.njit(cache=True, inline="always")
+def _light_setup(fixed_lights, independent, polar_fraction, azimuth):
+    """A run's lights: ``(L, cos azimuth, sin azimuth, fixed lights as (3, L))`` (see :func:`search`)."""
+    nl = polar_fraction.shape[0] if independent else fixed_lights.shape[0]
+    return nl, np.cos(azimuth), np.sin(azimuth), np.ascontiguousarray(fixed_lights.T)
+
+
+@numba.njit(cache=True, inline="always")
+def _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk):
+    """Block ``bi``'s queries ``[s, e)`` and its scratch: ``(s, e, qs, lights)``, one per parallel block."""
+    s = bi * block
+    e = min(nq, s + block)
+    return s, e, _alloc(_max_pairs(vertices, vertex_ptr, s, e), nl, nk), np.empty((3, nl))
+
+
+@numba.njit(cache=True, inline="always")
+def _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role, fixed_t,
+                 independent, normals, t1, t2, alpha_bar, polar_fraction, cos_az, sin_az, view, cam, model, lights, qs):
+    """Query ``i`` (merged vertex ``v``, with pairs): its lights into ``lights``, its pairs' initial state
+    into ``qs`` (:func:`_prepare`).  Returns how many of its pairs count under some light."""
+    if independent:
+        _independent_lights(normals[i], t1[i], t2[i], alpha_bar[i], polar_fraction, cos_az, sin_az, lights)
+    else:
+        lights[:, :] = fixed_t
+    s0 = vertex_ptr[v]
+    s1 = vertex_ptr[v + 1]
+    return _prepare(v, nk, vertex_pair[s0:s1], vertex_role[s0:s1], positions, pairs, na0, nb0, sens0, lights, model,
+                    view, cam, qs)
+
+
 @numba.njit(parallel=True, cache=True)
 def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
            fixed_lights, independent, normals, t1, t2, alpha_bar, polar_fraction, azimuth,
@@ -778,45 +808,35 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
     """
     nq = vertices.shape[0]
     nk = dirs.shape[1]
-    nl = polar_fraction.shape[0] if independent else fixed_lights.shape[0]
+    nl, cos_az, sin_az, fixed_t = _light_setup(fixed_lights, independent, polar_fraction, azimuth)
     out_d = np.empty(nq)
     out_p = np.empty(nq)
     out_flag = np.zeros(nq, dtype=np.int64)
     out_evals = np.zeros(nq, dtype=np.int64)
-    cos_az = np.cos(azimuth)
-    sin_az = np.sin(azimuth)
-    fixed_t = np.ascontiguousarray(fixed_lights.T)
     n_blocks = (nq + block - 1) // block
     for bi in numba.prange(n_blocks):
-        s = bi * block
-        e = min(nq, s + block)
-        qs = _alloc(_max_pairs(vertices, vertex_ptr, s, e), nl, nk)
-        lights = np.empty((3, nl))
+        s, e, qs, lights = _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk)
         for i in range(s, e):
             v = vertices[i]
-            s0 = vertex_ptr[v]
-            s1 = vertex_ptr[v + 1]
+            m = vertex_ptr[v + 1] - vertex_ptr[v]
             out_d[i] = upper
             out_p[i] = 0.0
             out_flag[i] = FLAG_AT_BOUND
-            if s1 == s0:
+            if m == 0:
                 out_flag[i] = FLAG_NO_PAIRS | FLAG_AT_BOUND
                 continue
-            if independent:
-                _independent_lights(normals[i], t1[i], t2[i], alpha_bar[i], polar_fraction, cos_az, sin_az, lights)
-            else:
-                lights[:, :] = fixed_t
-            n_count = _prepare(v, nk, vertex_pair[s0:s1], vertex_role[s0:s1], positions, pairs, na0, nb0, sens0,
-                               lights, model, view, cam, qs)
+            n_count = _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
+                                   fixed_t, independent, normals, t1, t2, alpha_bar, polar_fraction, cos_az, sin_az,
+                                   view, cam, model, lights, qs)
             if n_count == 0:
                 # no pair counts under any light (every face around it unlit, or behind the camera):
                 # invisible whatever the displacement
                 continue
             if method == METHOD_BISECTION:
-                d, p, flag, ne = _bisection(positions[v], dirs[i], s1 - s0, qs, lights, view, cam, model, csf_max, th,
+                d, p, flag, ne = _bisection(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max, th,
                                             precision, upper, max_evals)
             else:
-                d, p, flag, ne = _first_crossing(positions[v], dirs[i], s1 - s0, qs, lights, view, cam, model, csf_max,
+                d, p, flag, ne = _first_crossing(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max,
                                                  th, precision, upper, max_evals)
             out_d[i] = d
             out_p[i] = p
@@ -836,32 +856,22 @@ def visibility(vertices, dirs, magnitudes, positions, pairs, na0, nb0, sens0, ve
     nq = vertices.shape[0]
     ng = magnitudes.shape[1]
     nk = dirs.shape[1]
-    nl = polar_fraction.shape[0] if independent else fixed_lights.shape[0]
+    nl, cos_az, sin_az, fixed_t = _light_setup(fixed_lights, independent, polar_fraction, azimuth)
     out = np.zeros((nq, ng))
     beta = model[7]
-    cos_az = np.cos(azimuth)
-    sin_az = np.sin(azimuth)
-    fixed_t = np.ascontiguousarray(fixed_lights.T)
     n_blocks = (nq + block - 1) // block
     for bi in numba.prange(n_blocks):
-        s = bi * block
-        e = min(nq, s + block)
-        qs = _alloc(_max_pairs(vertices, vertex_ptr, s, e), nl, nk)
-        lights = np.empty((3, nl))
+        s, e, qs, lights = _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk)
         for i in range(s, e):
             v = vertices[i]
-            s0 = vertex_ptr[v]
-            s1 = vertex_ptr[v + 1]
-            if s1 == s0:
+            m = vertex_ptr[v + 1] - vertex_ptr[v]
+            if m == 0:
                 continue
-            if independent:
-                _independent_lights(normals[i], t1[i], t2[i], alpha_bar[i], polar_fraction, cos_az, sin_az, lights)
-            else:
-                lights[:, :] = fixed_t
-            _prepare(v, nk, vertex_pair[s0:s1], vertex_role[s0:s1], positions, pairs, na0, nb0, sens0, lights, model,
-                     view, cam, qs)
+            _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role, fixed_t,
+                         independent, normals, t1, t2, alpha_bar, polar_fraction, cos_az, sin_az, view, cam, model,
+                         lights, qs)
             for g in range(ng):
-                x, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[i, g], positions[v], dirs[i], s1 - s0, qs, lights,
+                x, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[i, g], positions[v], dirs[i], m, qs, lights,
                                     view, cam, model, 0.0, 0.0)
                 out[i, g] = _probability(x, beta)
     return out

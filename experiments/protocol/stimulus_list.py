@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
+
+import checks
 
 from .binder import ProtocolError
 
@@ -106,13 +107,10 @@ def load_stimulus_list(path) -> tuple[StimulusEntry, ...]:
                 numbers[c] = None
                 continue
             try:
-                v = float(row[c])
-            except ValueError:
-                v = float("nan")
-            if not math.isfinite(v) or v < 0:
+                numbers[c] = checks.number(c, row[c], lo=0)
+            except checks.CheckError:
                 raise ProtocolError(f"{path}: line {k}: column {c!r} is {row[c]!r}, expected a number >= 0"
-                                    + ("" if c == "noise_level" else " or n/a"))
-            numbers[c] = v
+                                    + ("" if c == "noise_level" else " or n/a")) from None
         model = row.get("model") or Path(row["reference"]).stem
         entries.append(StimulusEntry(
             reference=row["reference"], stimulus=row["stimulus"], noise_method=row["noise_method"],
