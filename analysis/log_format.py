@@ -296,6 +296,23 @@ def parse_value(text: str, dtype: str, *, where: str):
     return text
 
 
+def split_rows(lines: list[str], where) -> list[list[str]]:
+    """The cells of each non-blank line of a TSV after its header ``lines[0]``, each as many as the header's.
+
+    ``where`` (the file) starts the message of a row with another number of fields, which names its line.
+    """
+    n = len(lines[0].split("\t"))
+    rows = []
+    for k, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = line.split("\t")
+        if len(cells) != n:
+            raise LogError(f"{where}: line {k}: {len(cells)} fields where the header has {n}")
+        rows.append(cells)
+    return rows
+
+
 # --------------------------------------------------------------------------- names and folders
 
 #: A BIDS label: ASCII letters and digits.

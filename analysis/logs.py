@@ -33,7 +33,7 @@ import pandas as pd
 
 from .log_format import (ANALYSIS_COLUMNS, DATATYPE, LOG_GLOB, LOG_NAME, SIDECAR_GLOB, TASK_METHOD, LogError,
                          check_integrity, check_metadata, column, old_layout_files, old_layout_message,
-                         randomisation_key, split_document)
+                         randomisation_key, split_document, split_rows)
 
 
 def _kind(task: str, name: str) -> str:
@@ -221,15 +221,7 @@ def read_log(tsv, *, kind: str | None = None) -> SessionLog:
     missing = [c for c in columns if c not in header]
     if missing:
         raise LogError(f"{tsv}: missing column {missing[0]!r} (a {kind} log needs {', '.join(columns)})")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        cells = line.split("\t")
-        if len(cells) != len(header):
-            raise LogError(f"{tsv}: line {k}: {len(cells)} fields where the header has {len(header)}")
-        rows.append(cells)
-    raw = pd.DataFrame(rows, columns=header, dtype=str)
+    raw = pd.DataFrame(split_rows(lines, tsv), columns=header, dtype=str)
     trials = raw.copy()
     for name, how in columns.items():
         trials[name] = _convert(raw[name], how, tsv, name) if len(raw) else pd.Series(dtype=object)

@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from analysis.log_format import (BIDSIGNORE, NA, PARTICIPANTS_COLUMNS, LogError, columns_dict, dataset_description,
-                                 readme_text)
+                                 readme_text, split_rows)
 
 from .outputs import atomic_write_text
 
@@ -116,15 +116,7 @@ def read_participants(path: Path) -> tuple[list[str], list[dict]]:
     header = lines[0].split("\t")
     if "participant_id" not in header:
         raise LogError(f"{path}: has no participant_id column (a BIDS participants.tsv)")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        cells = line.split("\t")
-        if len(cells) != len(header):
-            raise LogError(f"{path}: line {k}: {len(cells)} fields where the header has {len(header)}")
-        rows.append(dict(zip(header, cells)))
-    return header, rows
+    return header, [dict(zip(header, cells)) for cells in split_rows(lines, path)]
 
 
 def _participants(root: Path, participant: str, observer: str | None) -> None:

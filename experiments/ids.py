@@ -10,10 +10,10 @@ more after resolving symbolic links.
 
 from __future__ import annotations
 
-import numbers
 import re
 from pathlib import Path
 
+import checks
 from jnd.errors import JndlabError
 
 #: Longest label accepted (BIDS sets no limit; file systems do, and nobody types longer ids).
@@ -63,9 +63,10 @@ def check_task(value) -> str:
 
 def check_session(value) -> int:
     """A session number: an integer >= 1 (the BIDS label is its decimal form, ``ses-1``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= int(value) <= 9999:
-        raise IdError(f"session={value!r}: must be a whole number from 1 to 9999")
-    return int(value)
+    try:
+        return checks.integer("session", value, lo=1, hi=9999, strict=True)
+    except checks.CheckError:
+        raise IdError(f"session={value!r}: must be a whole number from 1 to 9999") from None
 
 
 def session_dir(data_dir, participant: str, session: int) -> Path:

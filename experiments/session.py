@@ -39,6 +39,7 @@ from typing import Callable
 
 import numpy as np
 
+import checks
 from analysis.log_format import old_layout_files, old_layout_message
 from jnd.errors import JndlabError
 from jnd.params import load_params
@@ -235,9 +236,10 @@ def check_data_dir(data_dir) -> Path:
 
 def check_seed(seed) -> int:
     """A session's seed: a whole number from 0 to 2**63 - 1."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
-        raise ValueError(f"seed={seed!r}: must be a whole number from 0 to 2**63 - 1")
-    return int(seed)
+    try:
+        return checks.integer("seed", seed, lo=0, hi=2**63 - 1, strict=True)
+    except checks.CheckError:
+        raise ValueError(f"seed={seed!r}: must be a whole number from 0 to 2**63 - 1") from None
 
 
 def model_of(params) -> tuple[PerceptualModel, str | None]:
