@@ -60,7 +60,7 @@ def _in_range(v, lo, hi, lo_open: bool, hi_open: bool) -> bool:
 
 
 def number(name: str, value, *, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False,
-           finite: bool = True, allow_none: bool = False) -> float | None:
+           finite: bool = True, allow_none: bool = False, text: bool = True) -> float | None:
     """``value`` as a float: a real number (or its text), finite unless ``finite=False``, within the bounds.
 
     Parameters
@@ -74,11 +74,13 @@ def number(name: str, value, *, lo=None, hi=None, lo_open: bool = False, hi_open
         Refuse NaN and infinities (default).  With ``finite=False`` NaN is still refused.
     allow_none : bool
         Return None for None (an absent optional value).
+    text : bool
+        Parse text (a command line, a TSV cell); ``False`` refuses it (a library's arguments).
     """
     if value is None and allow_none:
         return None
     what = "a finite number" if finite else "a number"
-    if isinstance(value, str):
+    if isinstance(value, str) and text:
         try:
             v = float(value.strip())
         except ValueError:

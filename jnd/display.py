@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import checks
+
 CM_PER_INCH = 2.54
 
 #: The paper's display (§3.3, §5.2): an Asus 23-inch 1920x1080 screen.
@@ -63,16 +65,13 @@ class Display:
         if len(res) != 2 or any(int(r) != r or r <= 0 for r in res):
             raise ValueError(f"resolution_px={self.resolution_px!r}: must be two positive integers (width, height)")
         object.__setattr__(self, "resolution_px", (int(res[0]), int(res[1])))
-        if not np.isfinite(self.diagonal_cm) or self.diagonal_cm <= 0:
-            raise ValueError(f"diagonal_cm={self.diagonal_cm!r}: must be a finite length > 0 cm")
-        if not np.isfinite(self.viewing_distance_cm) or self.viewing_distance_cm <= 0:
-            raise ValueError(f"viewing_distance_cm={self.viewing_distance_cm!r}: must be a finite distance > 0 cm")
+        checks.number("diagonal_cm", self.diagonal_cm, lo=0, lo_open=True, text=False)
+        checks.number("viewing_distance_cm", self.viewing_distance_cm, lo=0, lo_open=True, text=False)
 
     @classmethod
     def from_diagonal_in(cls, diagonal_in: float, **kwargs) -> "Display":
         """A display whose diagonal is given in inches."""
-        if not np.isfinite(diagonal_in) or diagonal_in <= 0:
-            raise ValueError(f"diagonal_in={diagonal_in!r}: must be a finite length > 0 inches")
+        checks.number("diagonal_in", diagonal_in, lo=0, lo_open=True, text=False)
         return cls(diagonal_cm=float(diagonal_in) * CM_PER_INCH, **kwargs)
 
     def replace(self, **changes) -> "Display":

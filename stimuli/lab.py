@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import checks
 from jnd.display import LAB_VIEWING_DISTANCE_CM, Camera, Display
 from jnd.perception import CSF
 
@@ -47,8 +48,7 @@ def paper_mask_contrasts(frequency_cpd: float = PAPER_MASKING_FREQUENCY_CPD, *, 
     csf : jnd.perception.CSF, optional
         Default: the paper's fit (Eq. 6), whose threshold at 2 cpd is 0.0212.
     """
-    if not np.isfinite(frequency_cpd) or frequency_cpd <= 0:
-        raise ValueError(f"frequency_cpd={frequency_cpd!r}: must be finite and > 0")
+    checks.number("frequency_cpd", frequency_cpd, lo=0, lo_open=True, text=False)
     csf = CSF() if csf is None else csf
     lo, hi = PAPER_MASK_RANGE
     return np.geomspace(lo, hi, PAPER_N_MASK_CONTRASTS) / float(csf(frequency_cpd))

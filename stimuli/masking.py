@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import checks
 from jnd.display import Camera, Display
 from jnd.mesh import Mesh
 
@@ -207,13 +208,11 @@ def _oriented_sphere(subdivisions: int):
 def _check_arguments(mask_contrast: float, delta_contrast: float, frequency_cpd: float) -> None:
     if not np.isfinite(mask_contrast) or not (0.0 < mask_contrast < 1.0):
         raise ValueError(f"mask_contrast={mask_contrast!r}: must be in (0, 1) (Michelson)")
-    if not np.isfinite(delta_contrast) or delta_contrast < 0.0:
-        raise ValueError(f"delta_contrast={delta_contrast!r}: must be finite and >= 0")
+    checks.number("delta_contrast", delta_contrast, lo=0, text=False)
     if mask_contrast + delta_contrast >= 1.0:
         raise ValueError(f"delta_contrast={delta_contrast!r}: mask_contrast + delta_contrast must be < 1 "
                          f"(mask_contrast={mask_contrast!r})")
-    if not np.isfinite(frequency_cpd) or frequency_cpd <= 0:
-        raise ValueError(f"frequency_cpd={frequency_cpd!r}: must be finite and > 0")
+    checks.number("frequency_cpd", frequency_cpd, lo=0, lo_open=True, text=False)
 
 
 def _solve_radius(unit: np.ndarray, pair: np.ndarray, camera: Camera, display: Display, frequency_cpd: float) -> float:

@@ -134,3 +134,10 @@ def test_integer_strict_refuses_floats_and_text(value):
     with pytest.raises(CheckError, match=r"^n=.*: must be an integer >= 1"):
         integer("n", value, lo=1, strict=True)
     assert integer("n", np.int64(2), lo=1, strict=True) == 2
+
+
+def test_number_without_text_refuses_text():
+    assert number("x", "2.5") == 2.5
+    with pytest.raises(CheckError, match=r"^x='2.5': must be a finite number > 0$"):
+        number("x", "2.5", lo=0, lo_open=True, text=False)
+    assert number("x", np.float64(2.5), text=False) == 2.5
