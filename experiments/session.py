@@ -39,6 +39,7 @@ from typing import Callable
 
 import numpy as np
 
+import checks
 from analysis.log_format import old_layout_files, old_layout_message
 from jnd.errors import JndlabError
 from jnd.params import load_params
@@ -131,22 +132,9 @@ def _silent(event: str, info: dict) -> None:  # the default progress: nothing
     return None
 
 
-def run_session(
-    protocol,
-    *,
-    participant: str,
-    data_dir,
-    observer,
-    session: int = 1,
-    seed: int = 0,
-    params=None,
-    new_session: bool = False,
-    windowed: bool = False,
-    renderer=None,
-    stimulus_cache=None,
-    progress: Progress | None = None,
-    clock: Callable[[], float] | None = None,
-) -> SessionResult:
+def run_session(protocol, *, participant: str, data_dir, observer, session: int = 1, seed: int = 0, params=None,
+                new_session: bool = False, windowed: bool = False, renderer=None, stimulus_cache=None,
+                progress: Progress | None = None, clock: Callable[[], float] | None = None) -> SessionResult:
     """Run (or resume) one session of a protocol and log it.
 
     Parameters
@@ -197,18 +185,8 @@ def run_session(
     observer = observer_of(protocol, observer, model, params_file)
     if not isinstance(observer, HumanObserver) and renderer is None:
         check_offscreen_frame(protocol)  # before anything is built or written
-    data_dir = check_data_dir(data_dir)
-    data_dir.mkdir(parents=True, exist_ok=True)
-    old = old_layout_files(data_dir)
-    if old:
-        raise LogError(old_layout_message(data_dir, old[0]))
-    if new_session:
-        session = next_free_session(data_dir, participant, protocol.task, session)
-    limit = protocol.session.sessions_per_participant
-    if session > limit:
-        raise JndlabError(f"session={session}: {protocol.source} has sessions_per_participant = {limit}")
-    files = SessionFiles.of(data_dir, participant, session, protocol.task)
-    files.check_regular()
+    files, session = _session_files(protocol, data_dir, participant=participant, session=session,
+                                    new_session=new_session)
     with files.locked():
         existing = existing_session(files, protocol, participant=participant, session=session)
         key = randomisation_key(protocol_sha256=protocol.sha256, task=protocol.task, participant=participant,
@@ -226,6 +204,25 @@ def run_session(
                          resumed=existing is not None, seconds=time.perf_counter() - start)
 
 
+def _session_files(protocol, data_dir, *, participant: str, session: int,
+                   new_session: bool) -> tuple[SessionFiles, int]:
+    """The files and number of the session to run: ``data_dir`` checked and created, a folder of the old
+    layout refused, the next free session number with ``new_session``, within the protocol's sessions."""
+    data_dir = check_data_dir(data_dir)
+    data_dir.mkdir(parents=True, exist_ok=True)
+    old = old_layout_files(data_dir)
+    if old:
+        raise LogError(old_layout_message(data_dir, old[0]))
+    if new_session:
+        session = next_free_session(data_dir, participant, protocol.task, session)
+    limit = protocol.session.sessions_per_participant
+    if session > limit:
+        raise JndlabError(f"session={session}: {protocol.source} has sessions_per_participant = {limit}")
+    files = SessionFiles.of(data_dir, participant, session, protocol.task)
+    files.check_regular()
+    return files, session
+
+
 def check_data_dir(data_dir) -> Path:
     """The data folder: a non-empty path that is not a file."""
     text = data_dir if isinstance(data_dir, str) else str(Path(data_dir)) if data_dir is not None else ""
@@ -239,9 +236,10 @@ def check_data_dir(data_dir) -> Path:
 
 def check_seed(seed) -> int:
     """A session's seed: a whole number from 0 to 2**63 - 1."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
-        raise ValueError(f"seed={seed!r}: must be a whole number from 0 to 2**63 - 1")
-    return int(seed)
+    try:
+        return checks.integer("seed", seed, lo=0, hi=2**63 - 1, strict=True)
+    except checks.CheckError:
+        raise ValueError(f"seed={seed!r}: must be a whole number from 0 to 2**63 - 1") from None
 
 
 def model_of(params) -> tuple[PerceptualModel, str | None]:
