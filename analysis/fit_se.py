@@ -10,10 +10,10 @@ pseudo-inverse keeps a flat direction (a parameter the data do not determine) fr
 others.  A derived quantity ``q(theta)`` (the sensitivity at a frequency, the peak, the gain, the
 masking curve at a mask) then has ``se(ln q) = sqrt(grad^T C grad)``.
 
-These SEs are not the intervals: they are the scale by which :func:`analysis.intervals.studentized_interval`
-divides each replicate's error, so that a replicate whose fit is poorly determined (a masking fit
-with a low ``b``, where gain and ``b`` trade off) does not count like a well-determined one.  Every
-function is vectorised over fits (rows).
+Used for the per-frequency gain intervals of the preliminary masking check
+(:mod:`analysis.masking_frequencies`) and as the scale by which
+:func:`analysis.intervals.studentized_interval` divides each replicate's error in the coverage
+benchmark's comparison of interval methods.  Every function is vectorised over fits (rows).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .batch_fit import csf_residual_jac, masking_residual_jac
+from .csf_fit import weights
 
 LN10 = np.log(10.0)
 
@@ -102,8 +103,6 @@ def csf_log_se(params, frequency_cpd, y, se, *, at_cpd, peak_cpd) -> dict:
     -------
     dict of ``csf`` (R, F), ``peak_sensitivity`` (R,), ``peak_cpd`` (R,)
     """
-    from .csf_fit import weights
-
     theta = csf_theta(params)
     w = np.stack([weights(row, np.size(frequency_cpd)) for row in np.atleast_2d(se)])
     f = np.broadcast_to(np.asarray(frequency_cpd, dtype=np.float64), w.shape)
@@ -120,8 +119,6 @@ def masking_log_se(params, mask_norm, y, se, *, at_mask_norm) -> dict:
     ``params`` (R, 3) gain, s, b; ``mask_norm``, ``y``, ``se`` (R, K) each fit's normalised points.
     Returns a dict of ``gain`` (R,) and ``points`` (R, M).
     """
-    from .csf_fit import weights
-
     theta = masking_theta(params)
     c = np.atleast_2d(np.asarray(mask_norm, dtype=np.float64))
     w = np.stack([weights(row, c.shape[1]) for row in np.atleast_2d(se)])

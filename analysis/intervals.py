@@ -5,13 +5,15 @@ Every interval here is computed in log units from the replicates of a parametric
 model the replicates were simulated from, ``q*`` each replicate's estimate.
 
 - :func:`basic_interval`: ``D = ln q* - ln q_sim``; ``q_hat exp(-D_975) .. q_hat exp(-D_025)``.
-  Exact when the error's distribution does not depend on the parameters (a pivot).
+  Exact when the error's distribution does not depend on the parameters (a pivot); it corrects a bias.
+- :func:`percentile_interval` (optionally bias-corrected, BC): ``q_hat exp(D_025) .. q_hat exp(D_975)``;
+  it keeps the skew of replicates piled against a bound of the quantity's range.
 - :func:`studentized_interval` (bootstrap-t): ``t = (ln q* - ln q_sim) / se*`` with each replicate's
   own standard error (:mod:`analysis.fit_se`); ``ln q_hat - t_975 se_hat .. ln q_hat - t_025 se_hat``.
-  Where the spread of the estimate depends on the parameters (the masking gain: a fit with a low
-  ``b`` is several times less determined than one with a high ``b``), dividing by each fit's own SE
-  restores the pivot the basic interval assumes; the coverage benchmark measures the difference.
-- :func:`percentile_interval` (optionally bias-corrected): for the benchmark's comparison.
+  Meant for a spread that depends on the parameters; with the fits' 4-5 residual degrees of freedom
+  the SEs are too noisy, and it covers less than the two others (``make coverage``).
+
+Which one each of ``jndlab fit``'s quantities gets: :data:`analysis.bootstrap.INTERVAL_METHODS`.
 
 The Monte Carlo error of each bound is the half-width of the 68 % binomial interval of the order
 statistic it is read from (``B p +- sqrt(B p (1 - p))``), propagated to the bound.
