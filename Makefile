@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	@command -v Xvfb >/dev/null 2>&1 && command -v xdotool >/dev/null 2>&1 || { \
 	    echo "make test: the window tests need Xvfb and xdotool (Debian: sudo apt-get install -y xvfb xdotool), or run .ci/run, which installs them"; exit 2; }
-	$(PY) -m pytest -n auto --dist loadfile
+	$(PY) -m pytest -n auto --dist worksteal
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
