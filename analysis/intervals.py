@@ -58,28 +58,14 @@ def basic_interval(estimate, simulated, replicates, *, level: float = 0.95) -> d
         ``lower``, ``upper``, ``lower_mc_se``, ``upper_mc_se`` (same units as ``estimate``),
         ``bias_log`` (mean of ``log q* - log q_sim``) and ``n`` (replicates used), each a float or list.
     """
-    est = np.atleast_1d(np.asarray(estimate, float))
-    sim = np.atleast_1d(np.asarray(simulated, float))
-    rep = np.asarray(replicates, float).reshape(-1, est.size)
     a = (1.0 - level) / 2.0
-    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
-    for j in range(est.size):
-        d = np.log(rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]) - np.log(sim[j])
-        if d.size < 10:
-            for k in out:
-                out[k].append(float("nan") if k != "n" else int(d.size))
-            continue
+
+    def bounds(j, est, d, _):
         q_hi, q_lo = np.quantile(d, [1.0 - a, a])
-        lower, upper = est[j] * math.exp(-q_hi), est[j] * math.exp(-q_lo)
-        out["lower"].append(float(lower))
-        out["upper"].append(float(upper))
-        out["lower_mc_se"].append(float(lower * _order_stat_se(d, 1.0 - a)))
-        out["upper_mc_se"].append(float(upper * _order_stat_se(d, a)))
-        out["bias_log"].append(float(np.mean(d)))
-        out["n"].append(int(d.size))
-    if np.ndim(estimate) == 0:
-        return {k: v[0] for k, v in out.items()}
-    return out
+        lower, upper = est * math.exp(-q_hi), est * math.exp(-q_lo)
+        return lower, upper, lower * _order_stat_se(d, 1.0 - a), upper * _order_stat_se(d, a), d.size
+
+    return _by_column(estimate, simulated, replicates, bounds)
 
 
 def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95, bias_corrected: bool = False) -> dict:
@@ -96,34 +82,19 @@ def percentile_interval(estimate, simulated, replicates, *, level: float = 0.95,
     """
     from scipy.stats import norm
 
-    est = np.atleast_1d(np.asarray(estimate, float))
-    sim = np.atleast_1d(np.asarray(simulated, float))
-    rep = np.asarray(replicates, float).reshape(-1, est.size)
     a = (1.0 - level) / 2.0
-    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
-    for j in range(est.size):
-        r = rep[:, j][np.isfinite(rep[:, j]) & (rep[:, j] > 0)]
-        if r.size < 10:
-            for k in out:
-                out[k].append(float("nan") if k != "n" else int(r.size))
-            continue
-        d = np.log(r) - math.log(sim[j])
+
+    def bounds(j, est, d, _):
         p_lo, p_hi = a, 1.0 - a
         if bias_corrected:
             frac = np.clip(np.mean(d < 0) + 0.5 * np.mean(d == 0), 0.5 / d.size, 1 - 0.5 / d.size)
             z0 = norm.ppf(frac)
             p_lo, p_hi = norm.cdf(2 * z0 + norm.ppf(a)), norm.cdf(2 * z0 + norm.ppf(1 - a))
         q_lo, q_hi = np.quantile(d, [p_lo, p_hi])
-        lower, upper = est[j] * math.exp(q_lo), est[j] * math.exp(q_hi)
-        out["lower"].append(float(lower))
-        out["upper"].append(float(upper))
-        out["lower_mc_se"].append(float(lower * _order_stat_se(d, p_lo)))
-        out["upper_mc_se"].append(float(upper * _order_stat_se(d, p_hi)))
-        out["bias_log"].append(float(np.mean(d)))
-        out["n"].append(int(d.size))
-    if np.ndim(estimate) == 0:
-        return {k: v[0] for k, v in out.items()}
-    return out
+        lower, upper = est * math.exp(q_lo), est * math.exp(q_hi)
+        return lower, upper, lower * _order_stat_se(d, p_lo), upper * _order_stat_se(d, p_hi), d.size
+
+    return _by_column(estimate, simulated, replicates, bounds)
 
 
 def studentized_interval(estimate, estimate_se, simulated, replicates, replicate_se, *, level: float = 0.95) -> dict:
@@ -146,33 +117,47 @@ def studentized_interval(estimate, estimate_se, simulated, replicates, replicate
         ``ln q* - ln q_sim``, as :func:`basic_interval`) and ``n`` (replicates used).  Where the
         data's own SE is not a positive finite number the bounds are NaN.
     """
-    est = np.atleast_1d(np.asarray(estimate, float))
+    n_col = np.size(estimate)
     est_se = np.atleast_1d(np.asarray(estimate_se, float))
-    sim = np.atleast_1d(np.asarray(simulated, float))
-    rep = np.asarray(replicates, float).reshape(-1, est.size)
-    rep_se = np.asarray(replicate_se, float).reshape(-1, est.size)
+    rep_se = np.asarray(replicate_se, float).reshape(-1, n_col)
     a = (1.0 - level) / 2.0
-    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
-    for j in range(est.size):
-        keep = np.isfinite(rep[:, j]) & (rep[:, j] > 0) & np.isfinite(rep_se[:, j]) & (rep_se[:, j] >= 0)
-        d = np.log(rep[keep, j]) - math.log(sim[j])
+
+    def bounds(j, est, d, kept):
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = d / rep_se[keep, j]
+            t = d / rep_se[kept, j]
         t = t[~np.isnan(t)]
         if t.size < 10 or not (np.isfinite(est_se[j]) and est_se[j] > 0):
-            for k in out:
-                out[k].append(float("nan") if k != "n" else int(t.size))
-            continue
+            return t.size  # no interval: n replicates
         s = np.sort(t)
         t_hi, t_lo = _quantile_sorted(s, 1.0 - a), _quantile_sorted(s, a)
-        ln_est = math.log(est[j])
-        lower, upper = _exp(ln_est - t_hi * est_se[j]), _exp(ln_est - t_lo * est_se[j])
-        out["lower"].append(float(lower))
-        out["upper"].append(float(upper))
-        out["lower_mc_se"].append(_product(lower, est_se[j], _order_stat_se(t, 1.0 - a)))
-        out["upper_mc_se"].append(_product(upper, est_se[j], _order_stat_se(t, a)))
-        out["bias_log"].append(float(np.mean(d)))
-        out["n"].append(int(t.size))
+        lower, upper = _exp(math.log(est) - t_hi * est_se[j]), _exp(math.log(est) - t_lo * est_se[j])
+        return (lower, upper, _product(lower, est_se[j], _order_stat_se(t, 1.0 - a)),
+                _product(upper, est_se[j], _order_stat_se(t, a)), t.size)
+
+    return _by_column(estimate, simulated, replicates, bounds, keep=np.isfinite(rep_se) & (rep_se >= 0))
+
+
+def _by_column(estimate, simulated, replicates, bounds, *, keep=None) -> dict:
+    """An interval per column: ``bounds`` applied to each column's log errors, gathered as ``basic_interval`` returns.
+
+    ``d = ln q* - ln q_sim`` of the column's finite positive replicates (and ``keep`` (R, F), if given);
+    ``bounds(j, estimate_j, d, kept) -> (lower, upper, lower_mc_se, upper_mc_se, n)``, or
+    an int ``n`` for no interval (NaN bounds).  Fewer than 10 replicates give no interval.
+    """
+    est = np.atleast_1d(np.asarray(estimate, float))
+    sim = np.atleast_1d(np.asarray(simulated, float))
+    rep = np.asarray(replicates, float).reshape(-1, est.size)
+    out = {k: [] for k in ("lower", "upper", "lower_mc_se", "upper_mc_se", "bias_log", "n")}
+    for j in range(est.size):
+        kept = np.isfinite(rep[:, j]) & (rep[:, j] > 0) & (keep[:, j] if keep is not None else True)
+        d = np.log(rep[kept, j]) - math.log(sim[j])
+        got = bounds(j, est[j], d, kept) if d.size >= 10 else d.size
+        if isinstance(got, int):
+            values = (math.nan,) * 5 + (got,)
+        else:
+            values = (*(float(v) for v in got[:4]), float(np.mean(d)), got[4])
+        for k, v in zip(out, values):
+            out[k].append(int(v) if k == "n" else v)
     if np.ndim(estimate) == 0:
         return {k: v[0] for k, v in out.items()}
     return out
@@ -195,6 +180,8 @@ def _quantile_sorted(s: np.ndarray, p: float) -> float:
     h = (s.size - 1) * p
     lo = int(math.floor(h))
     hi = min(lo + 1, s.size - 1)
-    if s[lo] == s[hi] or h == lo:
+    if s[lo] == s[hi] or h == lo or np.isinf(s[lo]):
         return float(s[lo])
+    if np.isinf(s[hi]):
+        return float(s[hi])  # between a finite value and +inf
     return float(s[lo] + (h - lo) * (s[hi] - s[lo]))

@@ -139,3 +139,12 @@ def test_percentile_interval_keeps_the_skew_and_bc_equals_basic_for_a_shift():
     bc = percentile_interval(3.0, 2.0, 2.0 * np.exp(z), bias_corrected=True)
     ref = basic_interval(3.0, 2.0, 2.0 * np.exp(z))
     assert math.isclose(bc["lower"], ref["lower"], rel_tol=0.01) and math.isclose(bc["upper"], ref["upper"], rel_tol=0.01)
+
+
+def test_quantiles_next_to_an_infinite_t_are_infinite_not_nan():
+    from analysis.intervals import _quantile_sorted
+
+    s = np.array([-np.inf, -np.inf, 1.0, 2.0, np.inf])
+    assert _quantile_sorted(s, 0.3) == -np.inf  # between -inf and 1.0 (np.quantile gives nan with a warning)
+    assert _quantile_sorted(s, 0.9) == np.inf
+    assert _quantile_sorted(s, 0.625) == 1.5  # linear interpolation as np.quantile between finite values
