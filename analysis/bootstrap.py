@@ -51,11 +51,11 @@ from jnd.perception import CSF, Masking, PerceptualModel, csf_formula, masking_f
 from quest import QuestParams
 
 from .batch_fit import fit_csf_replicates, fit_masking_replicates
-from .csf_fit import CSFFit, fit_csf
+from .csf_fit import fit_csf
 from .fit_se import csf_log_se, masking_log_se
 from .intervals import basic_interval, percentile_interval
 from .logs import Folder
-from .masking_fit import MaskingFit, fit_masking
+from .masking_fit import fit_masking
 from .simulate import simulate_staircases
 from .slope_fit import fit_slope_replicates
 from .thresholds import QUEST_KEYS, all_thresholds
@@ -356,15 +356,14 @@ class Bootstrap:
     info: dict
 
 
-def run(design: Design, *, csf_fit: CSFFit, masking_fit: MaskingFit | None, beta_ml: float | None, gamma: float,
-        lapse: float, n_rep: int, rng: np.random.Generator) -> Bootstrap:
+def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | None, gamma: float, lapse: float,
+        n_rep: int, rng: np.random.Generator) -> Bootstrap:
     """The parametric bootstrap of the whole experiment (module docstring).
 
     Parameters
     ----------
     design : Design
-    csf_fit, masking_fit : the pooled fits and the points they were fitted to (``masking_fit`` None: no
-        masking data, the masking part is skipped)
+    csf, masking : the pooled fits (``masking`` None: no masking data, the masking part is skipped)
     beta_ml : float or None
         The slope's ML estimate (None: the slope was not fitted; the paper's 3.6 is simulated).
     gamma, lapse : float
@@ -375,8 +374,6 @@ def run(design: Design, *, csf_fit: CSFFit, masking_fit: MaskingFit | None, beta
     """
     if int(n_rep) != n_rep or n_rep < 10:
         raise ValueError(f"n_rep={n_rep!r}: the bootstrap needs at least 10 replicates (0 turns it off)")
-    csf = csf_fit.csf
-    masking = masking_fit.masking if masking_fit is not None else None
     fitted_masking = masking if masking is not None else Masking()
     model = PerceptualModel(csf=csf, masking=fitted_masking)
     truth = true_log10_thresholds(design, model)

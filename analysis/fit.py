@@ -271,7 +271,7 @@ def fit_logs(folder: Folder, options: FitOptions = FitOptions()) -> FitResult:
                       "beta_ci95": slope.beta_ci}
     intervals = None
     if options.n_boot:
-        intervals = boot.run(boot.design_of(folder, thresholds), csf_fit=csf, masking_fit=masking,
+        intervals = boot.run(boot.design_of(folder, thresholds), csf=csf.csf, masking=masking.masking if masking else None,
                              beta_ml=slope.beta if slope else None, gamma=slope.gamma if slope else gamma,
                              lapse=slope.lapse if slope else lapse, n_rep=options.n_boot,
                              rng=np.random.default_rng(options.seed))

@@ -89,7 +89,7 @@ def one_panel(job) -> dict:
                           res.masking.log10_threshold_norm[None], res.masking.se[None],
                           at_mask_norm=np.array(mt["mask_norm"]))
     # name: (estimate, simulated value, replicates, SE of the estimate's log, SEs of the replicates' logs)
-    triples = {**{f"csf at {fk:g} cpd": (float(m.csf(fk)), float(m.csf(fk)), reps.csf[:, j], c_se["csf"][0, j],
+    readings = {**{f"csf at {fk:g} cpd": (float(m.csf(fk)), float(m.csf(fk)), reps.csf[:, j], c_se["csf"][0, j],
                                          reps.se_log["csf"][:, j]) for j, fk in enumerate(f)},
                **{f"masking at c~ = {c:.2f}": (float(m.masking(c)), float(m.masking(c)), reps.masking_points[:, j],
                                                m_se["points"][0, j], reps.se_log["masking_points"][:, j])
@@ -100,7 +100,7 @@ def one_panel(job) -> dict:
                                                                 reps.se_log["peak_cpd"]),
                "masking gain k1*k2^s": (m.masking.gain,) * 2 + (reps.gain, m_se["gain"][0], reps.se_log["gain"]),
                "beta": (res.slope.beta, res.bootstrap.beta_simulated, reps.beta, np.nan, None)}
-    for name, (est, sim, rep, se, rep_se) in triples.items():
+    for name, (est, sim, rep, se, rep_se) in readings.items():
         t = true_values[name]
         ivs = {"basic": basic_interval(est, sim, rep), "percentile": percentile_interval(est, sim, rep),
                "bc": percentile_interval(est, sim, rep, bias_corrected=True)}
