@@ -236,7 +236,7 @@ def test_contrast_unlit_cases():
 unit = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(lambda v: np.linalg.norm(v) > 0.2)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(unit, unit, unit)
 def test_eq2_equals_eq3_wherever_both_faces_are_lit(a, b, l):
     n1, n2, light = (np.array(x) / np.linalg.norm(x) for x in (a, b, l))

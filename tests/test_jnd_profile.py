@@ -161,7 +161,7 @@ def test_every_vertex_meets_the_stopping_test_or_is_flagged(mesh_path, name, lig
 # ----------------------------------------------------------------------------- properties
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=4, deadline=None, derandomize=True)  # deterministic, as every test here
 @given(st.floats(0, 2 * np.pi), st.floats(-1, 1), st.floats(0, 2 * np.pi), st.sampled_from(["fixed", "independent"]))
 def test_rotating_mesh_camera_and_light_together_leaves_jnd_unchanged(angle, cz, az, mode):
     axis = np.array([np.sqrt(1 - cz**2) * np.cos(az), np.sqrt(1 - cz**2) * np.sin(az), cz])

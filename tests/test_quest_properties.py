@@ -87,7 +87,7 @@ def test_questplus_posterior_is_a_distribution(answers, fa, lapse):
     assert np.all(qp.expected_entropies() >= -1e-12)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.floats(-1e6, 1e6, allow_nan=False) | st.integers(-10**6, 10**6).map(lambda n: n + 0.5))
 def test_matlab_round_is_half_away_from_zero(value):
     # MATLAB's round on the exact binary value: ROUND_HALF_UP in decimal rounds ties away from zero.
