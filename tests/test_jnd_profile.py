@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -163,6 +163,7 @@ def test_every_vertex_meets_the_stopping_test_or_is_flagged(mesh_path, name, lig
 
 @settings(max_examples=4, deadline=None, derandomize=True)  # deterministic, as every test here
 @given(st.floats(0, 2 * np.pi), st.floats(-1, 1), st.floats(0, 2 * np.pi), st.sampled_from(["fixed", "independent"]))
+@example(5.75, 0.0, 3.5, "independent")  # a fresh draw that found vertex 272's wide band (see below)
 def test_rotating_mesh_camera_and_light_together_leaves_jnd_unchanged(angle, cz, az, mode):
     axis = np.array([np.sqrt(1 - cz**2) * np.cos(az), np.sqrt(1 - cz**2) * np.sin(az), cz])
     rot = Rotation.from_rotvec(axis * angle).as_matrix()
@@ -187,8 +188,16 @@ def test_rotating_mesh_camera_and_light_together_leaves_jnd_unchanged(angle, cz,
     a, b = ra.jnd, rb.jnd
     mono = ((ra.flags | rb.flags) & kernel.FLAG_NON_MONOTONE) == 0
     assert mono.mean() > 0.95
-    np.testing.assert_allclose(b[mono], a[mono], rtol=0.02)
     assert np.median(np.abs(b / a - 1)) < 1e-4
+    # Within 2 %, or, where the band is wider than that in displacement (the visibility flattens in it:
+    # vertex 272 of this grid peaks at 0.948 and falls back, so 0.01480 and 0.01511 are both in band),
+    # each threshold is an in-band point of the other mesh's visibility, which is the same function.
+    far = np.flatnonzero(mono & (np.abs(b / a - 1) > 0.02))
+    if far.size:
+        p_b_on_base = base.visibility_curves(b[far][:, None], light=light, vertices=far)[:, 0]
+        p_a_on_rot = rotated.visibility_curves(a[far][:, None], light=rlight, vertices=far)[:, 0]
+        assert np.all((p_b_on_base >= TH - PREC) & (p_b_on_base < TH)), (far, p_b_on_base)
+        assert np.all((p_a_on_rot >= TH - PREC) & (p_a_on_rot < TH)), (far, p_a_on_rot)
     for v in np.flatnonzero(~mono):  # each is below the other's crossing of 0.95 (first-crossing property)
         grid = np.geomspace(min(a[v], b[v]) * 1e-3, max(a[v], b[v]), 200)
         assert base.visibility_curves(grid[None, grid < b[v]], light=light, vertices=[v]).max() < TH
