@@ -250,9 +250,7 @@ def mrms(a: Mesh, b: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0) -
         sb, index_a = future.result()
     ab = one_sided_rms(sa, index_b)
     ba = one_sided_rms(sb, index_a)
-    lo = np.minimum(a.bounds()[0], b.bounds()[0])
-    hi = np.maximum(a.bounds()[1], b.bounds()[1])
-    diag = float(np.linalg.norm(hi - lo))
+    diag = union_diagonal(a, b)
     if not diag > 0:
         raise ValueError(f"{a.source}, {b.source}: the meshes have a zero bounding-box diagonal")
     worst = ab if ab.rms >= ba.rms else ba
@@ -260,11 +258,21 @@ def mrms(a: Mesh, b: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0) -
                       diagonal=diag, n_samples=n_samples, seed=int(seed))
 
 
+def _bounds(mesh: Mesh, used: np.ndarray | None = None) -> np.ndarray:
+    """:meth:`Mesh.bounds` (the box of the referenced vertices), given their indices ``used`` if known."""
+    if used is None:
+        return mesh.bounds()
+    v = mesh.vertices[used]
+    return np.stack([v.min(axis=0), v.max(axis=0)])
+
+
 def union_diagonal(a: Mesh, b: Mesh) -> float:
     """Diagonal of the bounding box of both meshes together, model units."""
-    lo = np.minimum(a.bounds()[0], b.bounds()[0])
-    hi = np.maximum(a.bounds()[1], b.bounds()[1])
-    return float(np.linalg.norm(hi - lo))
+    return _union_diagonal(a.bounds(), b.bounds())
+
+
+def _union_diagonal(ba: np.ndarray, bb: np.ndarray) -> float:
+    return float(np.linalg.norm(np.maximum(ba[1], bb[1]) - np.minimum(ba[0], bb[0])))
 
 
 class MrmsReference:
@@ -272,7 +280,8 @@ class MrmsReference:
 
     ``MrmsReference(a, n_samples=N, seed=s).mrms(b)`` equals ``mrms(a, b, n_samples=N, seed=s)``.
     ``index`` reuses an existing :func:`surface_index` of ``reference`` (e.g. of a reference with
-    more samples).
+    more samples).  The reference's own samples are drawn on first use (the side towards the
+    reference, :meth:`one_sided_to_reference`, does not need them).
     """
 
     def __init__(self, reference: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
@@ -280,18 +289,39 @@ class MrmsReference:
         self.reference = reference
         self.n_samples = _check_samples(n_samples)
         self.seed = int(seed)
-        self.samples, _ = sample_surface(reference, self.n_samples, np.random.default_rng(self.seed))
         self.index = surface_index(reference) if index is None else index
+        self._samples = None
+        # The referenced vertices, for the bounding boxes of the reference and of meshes with its faces.
+        self._used = np.unique(reference.faces)
+        self._bounds = _bounds(reference, self._used)
+
+    @property
+    def samples(self) -> np.ndarray:
+        """(N, 3) float64: the reference's surface samples (:func:`sample_surface` with ``seed``)."""
+        if self._samples is None:
+            self._samples, _ = sample_surface(self.reference, self.n_samples, np.random.default_rng(self.seed))
+        return self._samples
+
+    def diagonal(self, other: Mesh) -> float:
+        """:func:`union_diagonal` of the reference and ``other``."""
+        same_faces = other.faces is self.reference.faces or (
+            other.faces.shape == self.reference.faces.shape and np.array_equal(other.faces, self.reference.faces))
+        return _union_diagonal(self._bounds, _bounds(other, self._used if same_faces else None))
 
     def one_sided_to_reference(self, other: Mesh) -> OneSidedRms:
         """RMS distance from ``other``'s samples to the reference (one side of :meth:`mrms`, no index of ``other``)."""
         sb, _ = sample_surface(other, self.n_samples, np.random.default_rng(self.seed))
         return one_sided_rms(sb, self.index)
 
-    def mrms(self, other: Mesh) -> MrmsResult:
+    def mrms(self, other: Mesh, *, to_reference: OneSidedRms | None = None) -> MrmsResult:
+        """MRMS of the reference and ``other``.
+
+        ``to_reference`` is :meth:`one_sided_to_reference` of this same ``other``, when already
+        computed (the result is then the same, without computing that side again).
+        """
         ab = one_sided_rms(self.samples, other)
-        ba = self.one_sided_to_reference(other)
-        diag = union_diagonal(self.reference, other)
+        ba = self.one_sided_to_reference(other) if to_reference is None else to_reference
+        diag = self.diagonal(other)
         worst = ab if ab.rms >= ba.rms else ba
         return MrmsResult(mrms=worst.rms / diag, stderr=worst.stderr / diag, mrms_abs=worst.rms, a_to_b=ab,
                           b_to_a=ba, diagonal=diag, n_samples=self.n_samples, seed=self.seed)

@@ -32,7 +32,7 @@ Choices the paper leaves open, made here:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -171,36 +171,72 @@ def add_noise(
         profiler = Profiler(mesh, display=display, camera=camera, model=model)
     elif profiler.mesh is not mesh:
         raise ValueError("profiler: must be the Profiler of the mesh being altered")
-    topo = profiler.topology
-    signs_m, dirs_m = noise_signs_and_directions(topo, direction=options.direction, seed=options.seed)
-    counts: dict = {}
-    if options.method == "uniform":
-        mod_m = np.ones(topo.n_vertices)
-    elif options.method == "roughness":
-        mod_m = local_roughness_merged(topo)
-    else:
-        field_file = topo.to_file_order(signs_m[:, None] * dirs_m, fill=0.0)
-        field_file[topo.file_to_merged < 0] = (0.0, 0.0, 1.0)
-        res = profiler.thresholds(direction=field_file, light=options.light, n_lights=options.n_lights,
-                                  upper_bound=options.upper_bound)
-        counts = {"at_bound": res.n_at_bound, "jumps": res.n_jumps}
-        mod_m = res.jnd[first_copies(profiler)]
-    mag_m = options.level * mod_m
-    disp_m = (signs_m * mag_m)[:, None] * dirs_m
-    ref = topo.file_to_merged >= 0
-    disp = topo.to_file_order(disp_m, fill=0.0)
-    out = Mesh(mesh.vertices + disp, mesh.faces, f"{mesh.source} + {options.method} noise (level {options.level:g})")
-    return NoiseResult(
-        mesh=out,
-        displacements=disp,
-        magnitude=np.where(ref, topo.to_file_order(mag_m, fill=0.0), 0.0),
-        signs=topo.to_file_order(signs_m, fill=0.0),
-        directions=topo.to_file_order(dirs_m, fill=0.0),
-        modulation=topo.to_file_order(mod_m),
-        options=options,
-        counts=counts,
-        seconds=time.perf_counter() - start,
-    )
+    return _NoiseFields.of(mesh, options, profiler).result(options.level, start=start)
+
+
+@dataclass(frozen=True, eq=False)
+class _NoiseFields:
+    """Everything of a noise but its level: per merged vertex signs, unit directions and modulation.
+
+    ``result(beta)`` is ``add_noise`` at level ``beta``, bit for bit, without recomputing the fields
+    (the MRMS matching tries several levels of one noise).
+    """
+
+    mesh: Mesh
+    options: NoiseOptions
+    topology: object
+    signs: np.ndarray
+    directions: np.ndarray
+    modulation: np.ndarray
+    counts: dict
+
+    @classmethod
+    def of(cls, mesh: Mesh, options: NoiseOptions, profiler: Profiler) -> "_NoiseFields":
+        topo = profiler.topology
+        signs_m, dirs_m = noise_signs_and_directions(topo, direction=options.direction, seed=options.seed)
+        counts: dict = {}
+        if options.method == "uniform":
+            mod_m = np.ones(topo.n_vertices)
+        elif options.method == "roughness":
+            mod_m = local_roughness_merged(topo)
+        else:
+            field_file = topo.to_file_order(signs_m[:, None] * dirs_m, fill=0.0)
+            field_file[topo.file_to_merged < 0] = (0.0, 0.0, 1.0)
+            res = profiler.thresholds(direction=field_file, light=options.light, n_lights=options.n_lights,
+                                      upper_bound=options.upper_bound)
+            counts = {"at_bound": res.n_at_bound, "jumps": res.n_jumps}
+            mod_m = res.jnd[first_copies(profiler)]
+        return cls(mesh=mesh, options=options, topology=topo, signs=signs_m, directions=dirs_m, modulation=mod_m,
+                   counts=counts)
+
+    def vertices(self, level: float) -> np.ndarray:
+        """(n, 3) vertex positions of the noisy mesh at ``level``."""
+        return self.mesh.vertices + self._displacements(level)
+
+    def _displacements(self, level: float) -> np.ndarray:
+        mag_m = level * self.modulation
+        disp_m = (self.signs * mag_m)[:, None] * self.directions
+        return self.topology.to_file_order(disp_m, fill=0.0)
+
+    def result(self, level: float, *, start: float | None = None) -> NoiseResult:
+        start = time.perf_counter() if start is None else start
+        topo, options = self.topology, replace(self.options, level=level)
+        mag_m = options.level * self.modulation
+        ref = topo.file_to_merged >= 0
+        disp = self._displacements(options.level)
+        out = Mesh(self.mesh.vertices + disp, self.mesh.faces,
+                   f"{self.mesh.source} + {options.method} noise (level {options.level:g})")
+        return NoiseResult(
+            mesh=out,
+            displacements=disp,
+            magnitude=np.where(ref, topo.to_file_order(mag_m, fill=0.0), 0.0),
+            signs=topo.to_file_order(self.signs, fill=0.0),
+            directions=topo.to_file_order(self.directions, fill=0.0),
+            modulation=topo.to_file_order(self.modulation),
+            options=options,
+            counts=self.counts,
+            seconds=time.perf_counter() - start,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,7 +254,7 @@ class MatchResult:
     target : float
         ``ratio * jnd_mrms.mrms``, relative.
     iterations : int
-        Full MRMS evaluations of the fine stage.
+        Evaluations of the fine stage (each one side at the full samples; see :func:`match_mrms`).
     converged : bool
         Whether the MRMS reached ``target`` within the tolerance (otherwise the last try is returned).
     """
@@ -235,6 +271,8 @@ class MatchResult:
 #: MRMS matching: samples of the coarse stage as a fraction of ``n_samples``, and its relative tolerance.
 COARSE_FRACTION = 8
 COARSE_TOLERANCE = 0.01
+#: MRMS matching: fine tries that compute the full MRMS only when the side towards the original is on target.
+FINE_ONE_SIDED = 2
 
 
 def _power_step(beta: float, value: float, target: float, exponent: float) -> float:
@@ -270,15 +308,21 @@ def match_mrms(
 ) -> MatchResult:
     """Fit ``beta`` of a ``uniform`` or ``roughness`` noise so that its MRMS is ``ratio`` times the JND noise's.
 
-    Two stages, both with the same signs and directions as the JND noise:
+    All tries use the same signs and directions as the JND noise, the reference's one index
+    (:class:`jnd.mrms.MrmsReference`) and, for a given number of samples, the same random numbers
+    of the sampling; the noise's fields are computed once and only scaled by each try of ``beta``.
 
-    1. *Coarse*: the one-sided RMS from the noisy surface to the original (the side that dominates
-       for noise, and the one that needs no index of the noisy mesh), with ``n_samples / 8`` samples,
-       relative to the diagonal, brought within 1 % of the target by power-law secant steps
-       (MRMS is close to ``c * beta ** p``: ``p`` near 1 for small noise, lower where spikes of a
-       large noise face each other).
-    2. *Fine*: the full MRMS (:meth:`jnd.mrms.MrmsReference.mrms`, both sides, ``n_samples``),
-       stepped with the last local exponent until within ``tolerance``; usually one or two MRMS.
+    1. *Coarse*: the one-sided RMS from the noisy surface to the original, relative to the
+       diagonal, with ``n_samples / 8`` samples, brought within 1 % of the target by power-law
+       secant steps (MRMS is close to ``c * beta ** p``: ``p`` near 1 for small noise, lower where
+       spikes of a large noise face each other).
+    2. *Fine*: the same side with ``n_samples``, times the ratio of the two sides of the last full
+       MRMS (1 before the first), stepped the same way.  When it is within ``tolerance`` of the
+       target, the other side (the original's samples to the noisy surface, which needs an index of
+       the noisy mesh) completes the full MRMS (:meth:`jnd.mrms.MrmsReference.mrms`); if that is
+       within ``tolerance`` too the fit is done, otherwise the ratio of the sides is updated and the
+       fine stage goes on.  For noise the side towards the original is usually the larger one, and
+       one or two fine steps and one full MRMS are enough.
 
     Parameters
     ----------
@@ -293,7 +337,7 @@ def match_mrms(
     tolerance : float
         Relative tolerance on the target MRMS.
     max_iterations : int
-        Most full MRMS evaluations.
+        Most evaluations of each stage.
     profiler, jnd_noise, reference, jnd_mrms : optional
         Reuse an existing Profiler, JND noise, :class:`jnd.mrms.MrmsReference` or the JND noise's MRMS
         against it (the same for several methods).
@@ -306,6 +350,7 @@ def match_mrms(
         raise ValueError(f"ratio={ratio!r}: must be in (0, 1]")
     if not (0.0 < tolerance < 0.5):
         raise ValueError(f"tolerance={tolerance!r}: must be in (0, 0.5)")
+    checks.integer("max_iterations", max_iterations, lo=1)
     if profiler is None:
         profiler = Profiler(mesh)
     if jnd_noise is None:
@@ -316,14 +361,14 @@ def match_mrms(
     target = ratio * jnd_m.mrms
     if not target > 0:
         raise ValueError(f"{mesh.source}: the JND noise at level {jnd_options.level:g} has zero MRMS; nothing to match")
-    base = dict(direction=jnd_options.direction, seed=jnd_options.seed)
+    fields = _NoiseFields.of(mesh, NoiseOptions(method=method, level=1.0, direction=jnd_options.direction,
+                                                seed=jnd_options.seed), profiler)
 
-    def noisy(beta: float) -> NoiseResult:
-        return add_noise(mesh, options=NoiseOptions(method=method, level=beta, **base), profiler=profiler)
+    def candidate(beta: float) -> Mesh:
+        return Mesh(fields.vertices(beta), mesh.faces, mesh.source)
 
     # Start from the beta that gives the same RMS displacement per vertex as the JND noise.
-    unit = noisy(1.0)
-    rms_unit = float(np.sqrt(np.mean(unit.magnitude ** 2)))
+    rms_unit = float(np.sqrt(np.mean(fields.result(1.0).magnitude ** 2)))
     rms_jnd = float(np.sqrt(np.mean(jnd_noise.magnitude ** 2)))
     if not rms_unit > 0:
         raise ValueError(f"{mesh.source}: the {method} modulation is zero everywhere; it cannot be scaled")
@@ -334,26 +379,41 @@ def match_mrms(
     coarse_history: list[tuple[float, float]] = []
     exponent = 1.0
     for _ in range(max_iterations):
-        candidate = noisy(beta).mesh
-        value = coarse.one_sided_to_reference(candidate).rms / union_diagonal(mesh, candidate)
+        mesh_b = candidate(beta)
+        value = coarse.one_sided_to_reference(mesh_b).rms / reference.diagonal(mesh_b)
         coarse_history.append((beta, value))
         exponent = _exponent(coarse_history, exponent)
         if abs(value - target) <= COARSE_TOLERANCE * target or not value > 0:
             break
         beta = _power_step(beta, value, target, exponent)
-    # 2. Fine stage on the full MRMS.
-    history: list[tuple[float, float]] = []
-    noise = result = None
+    # 2. Fine stage: the same side at the full samples, the full MRMS once that side is on target (and at
+    # every try after the second: the other side may be the larger one, or the side towards the original
+    # may step across the target where a face gains or loses a sample).
+    history: list[tuple[float, float, float | None]] = []  # (beta, MRMS or its estimate, side ratio used or None)
+    side_ratio = 1.0  # MRMS / (side towards the original), from the last full MRMS
+    result = None
     for it in range(1, max_iterations + 1):
-        noise = noisy(beta)
-        result = reference.mrms(noise.mesh)
-        history.append((beta, result.mrms))
-        if abs(result.mrms - target) <= tolerance * target:
-            break
-        # The secant of the full MRMS once its two points are far enough apart to be above its sampling noise.
-        if len(history) >= 2 and abs(np.log(history[-1][0] / history[-2][0])) > 0.02:
-            exponent = _exponent(history, exponent)
-        beta = _power_step(beta, result.mrms, target, exponent)
+        tried, mesh_b = beta, candidate(beta)
+        ba = reference.one_sided_to_reference(mesh_b)
+        value = ba.rms / reference.diagonal(mesh_b)
+        estimate, kind = value * side_ratio, side_ratio
+        if it > FINE_ONE_SIDED or abs(estimate - target) <= tolerance * target or not value > 0:
+            result = reference.mrms(mesh_b, to_reference=ba)
+            if abs(result.mrms - target) <= tolerance * target or not value > 0:
+                break
+            side_ratio = result.mrms / value
+            estimate, kind = result.mrms, None
+        history.append((beta, estimate, kind))
+        # The secant (of two tries of the same kind) once its two points are far enough apart to be above
+        # the sampling noise.
+        same = [(b, m) for b, m, k in history if k == kind]
+        if len(same) >= 2 and abs(np.log(same[-1][0] / same[-2][0])) > 0.02:
+            exponent = _exponent(same, exponent)
+        beta = _power_step(beta, estimate, target, exponent)
+        result = None
+    if result is None:  # out of iterations: the full MRMS of the last try
+        result = reference.mrms(mesh_b, to_reference=ba)
+    noise = fields.result(tried)
     converged = abs(result.mrms - target) <= tolerance * target
     return MatchResult(noise=noise, mrms=result, jnd_noise=jnd_noise, jnd_mrms=jnd_m, target=target, iterations=it,
                        converged=bool(converged))

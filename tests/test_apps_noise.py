@@ -99,6 +99,38 @@ def test_match_mrms_gives_the_jnd_noise_the_largest_mrms(cow, cow_profiler):
     assert results["uniform"].noise.options.method == "uniform"
 
 
+def test_matched_noise_is_add_noise_at_the_fitted_beta(cow, cow_profiler):
+    # The matching scales one set of noise fields instead of calling add_noise for every try; the
+    # mesh it returns must still be add_noise's at the fitted beta, bit for bit, and the MRMS it
+    # reports (one side reused from its last try) must be the one re-measured from that mesh.
+    jo = NoiseOptions(method="jnd", level=1.0, seed=2, direction="random")
+    ref = MrmsReference(cow, n_samples=20_000)
+    r = match_mrms(cow, "roughness", jnd_options=jo, profiler=cow_profiler, reference=ref)
+    again = add_noise(cow, options=NoiseOptions(method="roughness", level=r.noise.options.level, direction="random",
+                                                seed=2), profiler=cow_profiler)
+    np.testing.assert_array_equal(r.noise.mesh.vertices, again.mesh.vertices)
+    np.testing.assert_array_equal(r.noise.magnitude, again.magnitude)
+    fresh = MrmsReference(cow, n_samples=20_000).mrms(again.mesh)
+    assert (fresh.mrms, fresh.a_to_b.rms, fresh.b_to_a.rms) == (r.mrms.mrms, r.mrms.a_to_b.rms, r.mrms.b_to_a.rms)
+    assert r.converged and r.mrms.mrms == pytest.approx(0.95 * r.jnd_mrms.mrms, rel=0.002)
+
+
+def test_match_mrms_when_the_side_from_the_original_is_the_larger(cow, cow_profiler):
+    # A tiny noise: the two one-sided RMS are nearly equal and either may be the MRMS.  The fine stage
+    # steps on the side towards the original (times the ratio of the sides once known), so it must
+    # still reach the target where the other side is the larger.  With this seed it is, for both
+    # methods (found by trying seeds 0-7; the roughness case once stepped back and forth across a jump
+    # of the one side, where a face gains a sample, until the full MRMS was used).
+    jo = NoiseOptions(method="jnd", level=0.05, seed=3, direction="random")
+    ref = MrmsReference(cow, n_samples=20_000)
+    for method in ("uniform", "roughness"):
+        r = match_mrms(cow, method, jnd_options=jo, profiler=cow_profiler, reference=ref, ratio=0.9)
+        assert r.mrms.a_to_b.rms > r.mrms.b_to_a.rms  # the case this test is for
+        assert r.converged, (method, r.mrms.mrms, r.target)
+        assert r.mrms.mrms == pytest.approx(r.target, rel=0.002)
+        assert r.mrms.mrms == r.mrms.a_to_b.rms / r.mrms.diagonal
+
+
 def test_merged_copies_move_together():
     # Two copies of a vertex (a seam) must get the same displacement, or the surface would tear.
     v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.2], [1, 0, 0]])
