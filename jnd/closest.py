@@ -14,7 +14,7 @@ How (choices made here):
   their longest edge, again and again, until every piece's longest edge is at most ``L``:
   2.5 times the edge of an equilateral triangle of the median face area (a length scale that a mesh
   of long thin spikes does not inflate), raised by half while the pieces would exceed
-  ``max(4 per face, 400,000)``.  The pieces of a face cover exactly that face (up to the rounding of
+  ``max(4 per face, 100,000)``.  The pieces of a face cover exactly that face (up to the rounding of
   the midpoints, ~1e-16 of the coordinates), so the closest point over its pieces is its closest
   point; each piece remembers its face.
 - **Hierarchy.**  A binary tree of boxes built top-down: each node splits its pieces along the longest
@@ -44,7 +44,10 @@ CHUNK = 256
 PIECE_EDGE_FACTOR = 2.5
 #: Most pieces per face on average before ``L`` is raised (a mesh this small may always have ``MIN_PIECE_BUDGET``).
 MAX_PIECES_PER_FACE = 4.0
-MIN_PIECE_BUDGET = 400_000
+#: (100,000 rather than more: the JND-noise copy of bimba.off under a front light, 17,710 faces of which the
+#: back-facing ones are spikes, got 191,072 pieces under 400,000 and 72,244 under 100,000: the build, serial,
+#: fell from 0.46 s to 0.20 s and the 400,000 queries of its MRMS took 2 % longer; ``benchmarks/bench_apps.py``.)
+MIN_PIECE_BUDGET = 100_000
 
 
 # --------------------------------------------------------------------------- closest point on a triangle
