@@ -68,8 +68,35 @@ def _noisy_copies(mesh, tmp: Path) -> dict:
     return out
 
 
+def _python(code: str, *args) -> float:
+    """Best of 3 wall times of ``python -c code args`` (a whole process), in the project folder."""
+    import subprocess
+    import sys
+
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+        best = min(best, time.perf_counter() - start)
+        if proc.returncode != 0:
+            raise RuntimeError(f"python -c {code!r}: {proc.stderr.strip()}")
+    return best
+
+
+#: A whole process that imports numba and calls one of jnd's cached functions (what loading a mesh does:
+#: jnd.orientation is compiled with numba), and nothing else.
+_NUMBA_START = ("import numpy as np; from jnd.orientation import _union_with_parity; "
+                "_union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1]))")
+#: A whole process that computes both sides' exact distances with point-cloud-utils from samples and meshes
+#: saved as .npy (no numba, no mesh parsing, no sampling): the floor of an MRMS through that library.
+_PCU_SIDES = ("import sys, numpy as np, point_cloud_utils as pcu; d = np.load(sys.argv[1]); "
+              "[pcu.closest_points_on_mesh(d[p], d[v], d[f]) for p, v, f in (('sa', 'vb', 'fb'), ('sb', 'va', 'fa'))]")
+
+
 def bench_mrms_issue16(tmp: Path) -> None:
-    """MRMS whole process, and exact closest points of this project against libigl and point-cloud-utils."""
+    """MRMS whole process, what its start-up costs, and exact closest points of this project against libigl and
+    point-cloud-utils."""
     from jnd.mesh import load_mesh
     from jnd.mrms import sample_surface, surface_index
 
@@ -80,6 +107,10 @@ def bench_mrms_issue16(tmp: Path) -> None:
     for name, path in copies.items():
         dt = min(_jndlab("mrms", MESHES / "bimba.off", path) for _ in range(3))
         _row(f"jndlab mrms bimba.off bimba-{name}.ply (whole process, best of 3)", dt, 1.0)
+    t_numpy = _python("import numpy")
+    t_numba = _python(_NUMBA_START)
+    print(f"    start-up floor, whole processes, best of 3: python + numpy {t_numpy:.2f} s; + numba and its first "
+          f"cached function (any jndlab command that loads a mesh) {t_numba:.2f} s  [load average {_load():.2f}]")
     print("closest points, 2 x 200000 queries (both sides of one MRMS), same samples for every library:")
     for name, path in copies.items():
         other = load_mesh(path)
@@ -111,6 +142,11 @@ def bench_mrms_issue16(tmp: Path) -> None:
             t_pcu = time.perf_counter() - start
             agree = max(np.abs(np.abs(pa) - da).max(), np.abs(np.abs(pb) - db).max())
             line += f"; point-cloud-utils {t_pcu:.2f} s (max |difference| {agree:.1e})"
+            arrays = tmp / f"pcu-{name}.npz"
+            np.savez(arrays, sa=sa, sb=sb, va=bimba.vertices, fa=bimba.faces.astype(np.int32), vb=other.vertices,
+                     fb=other.faces.astype(np.int32))
+            line += (f"; a whole process doing only point-cloud-utils' two sides (no numba; parsing and sampling "
+                     f"not included) {_python(_PCU_SIDES, arrays):.2f} s")
         except ImportError:
             line += "; point-cloud-utils not installed"
         print(line + f"  [load average {_load():.2f}]", flush=True)
