@@ -321,8 +321,10 @@ def match_mrms(
        target, the other side (the original's samples to the noisy surface, which needs an index of
        the noisy mesh) completes the full MRMS (:meth:`jnd.mrms.MrmsReference.mrms`); if that is
        within ``tolerance`` too the fit is done, otherwise the ratio of the sides is updated and the
-       fine stage goes on.  For noise the side towards the original is usually the larger one, and
-       one or two fine steps and one full MRMS are enough.
+       fine stage goes on.  From the third fine try on, every try is a full MRMS (the other side may
+       be the larger one, and the side towards the original can jump across the target where a face
+       gains or loses a sample).  For noise the side towards the original is usually the larger one:
+       two tries of it and one of the other side are usual.
 
     Parameters
     ----------
@@ -350,7 +352,7 @@ def match_mrms(
         raise ValueError(f"ratio={ratio!r}: must be in (0, 1]")
     if not (0.0 < tolerance < 0.5):
         raise ValueError(f"tolerance={tolerance!r}: must be in (0, 0.5)")
-    checks.integer("max_iterations", max_iterations, lo=1)
+    max_iterations = checks.integer("max_iterations", max_iterations, lo=1)
     if profiler is None:
         profiler = Profiler(mesh)
     if jnd_noise is None:

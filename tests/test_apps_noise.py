@@ -161,3 +161,5 @@ def test_match_mrms_refuses_bad_arguments(cow, cow_profiler):
         match_mrms(cow, "uniform", jnd_options=jo, ratio=1.5, profiler=cow_profiler)
     with pytest.raises(ValueError, match=r"jnd_options.method='uniform'"):
         match_mrms(cow, "uniform", jnd_options=NoiseOptions(method="uniform"), profiler=cow_profiler)
+    with pytest.raises(ValueError, match=r"max_iterations=0: must be a whole number >= 1"):
+        match_mrms(cow, "uniform", jnd_options=jo, max_iterations=0, profiler=cow_profiler)
