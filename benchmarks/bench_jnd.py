@@ -1,8 +1,17 @@
-"""JND profile speed and memory (issue: buste 256 lights <= 1.0 s, horse 64 lights <= 10 s, <= 2 GB).
+"""JND profile speed and memory, with issue 16's budgets and PASS/FAIL.
+
+Rows
+- buste.off, 256 lights, light-independent: search seconds (``Profiler.thresholds``); budget 0.7 s.
+- horse.ply, fixed front light: search seconds (no budget; meshJND's whole run beside it).
+- horse.ply, 64 lights, light-independent: search seconds; budget 1.2 s.
+- horse.ply, 64 lights, light-independent, whole process ``jndlab profile horse.ply --light
+  independent --lights 64 -o h.npy``: peak resident memory of that process; budget 180 MiB.
 
 Each case runs in a fresh Python process so that its peak resident memory is its own.  The numba
-kernel is compiled (or loaded from its cache) before the clock starts, as it would be in any
-session that computes more than one profile; the compile time is printed separately.
+kernel is compiled (or loaded from its cache) on a few vertices before the clock starts, as it would
+be in any session that computes more than one profile; that first call is printed separately, and
+its profiler is released before the measured one is built.  Seconds are wall-clock with the
+process's CPU seconds (user + system) beside them; the load average is printed with them.
 Reference: the authors' C++ meshJND on this machine (DESIGN.md): buste 256 lights 21.5 s at the
 paper's 0.95/0.005, horse 1 fixed light 0.96 s, horse 64 lights 35.9 s.
 """
@@ -13,56 +22,96 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+BIN = Path(sys.executable).parent
 
 CASES = [
-    # (label, mesh, light, n_lights, target seconds, meshJND seconds)
-    ("buste.off, normal, independent, 256 lights", "buste.off", "independent", 256, 1.0, 21.5),
+    # (label, mesh, light, n_lights, budget for the search in seconds or None, meshJND seconds)
+    ("buste.off, normal, independent, 256 lights", "buste.off", "independent", 256, 0.7, 21.5),
     ("horse.ply, normal, fixed front light", "horse.ply", "front", 1, None, 0.96),
-    ("horse.ply, normal, independent, 64 lights", "horse.ply", "independent", 64, 10.0, 35.9),
+    ("horse.ply, normal, independent, 64 lights", "horse.ply", "independent", 64, 1.2, 35.9),
 ]
+#: Peak resident memory of the whole ``jndlab profile`` process, horse.ply, 64 lights (issue 16).
+PEAK_BUDGET_MIB = 180
 
 CHILD = r"""
-import json, resource, sys, time
-t0 = time.perf_counter()
+import gc, json, resource, sys, time
+W, C = time.perf_counter, time.process_time
+t0 = W()
 from jnd.mesh import load_mesh
 from jnd.profiler import Profiler
 import numpy as np
 warm = Profiler(load_mesh(sys.argv[1]))
 warm.thresholds(light=sys.argv[2], n_lights=int(sys.argv[3]), vertices=np.arange(10))
-compile_s = time.perf_counter() - t0
-t1 = time.perf_counter()
+del warm
+gc.collect()
+compile_s = W() - t0
+t1, c1 = W(), C()
 prof = Profiler(load_mesh(sys.argv[1]))
-t2 = time.perf_counter()
+t2, c2 = W(), C()
 res = prof.thresholds(light=sys.argv[2], n_lights=int(sys.argv[3]))
-t3 = time.perf_counter()
+t3, c3 = W(), C()
 print(json.dumps({
-    "compile_s": compile_s, "setup_s": t2 - t1, "search_s": t3 - t2, "total_s": t3 - t1,
-    "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    "compile_s": compile_s, "setup_s": t2 - t1, "search_s": t3 - t2, "search_cpu_s": c3 - c2, "total_s": t3 - t1,
+    "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "vertices": int(res.jnd.size), "median": float(np.nanmedian(res.jnd)),
     "at_bound": res.n_at_bound, "jumps": res.n_jumps,
     "evals": float(res.evaluations.mean()), "threads": __import__("numba").get_num_threads(),
 }))
 """
 
+# Runs a command and reports its wall time, CPU time and the peak resident memory of that child alone.
+MEASURE = r"""
+import json, resource, subprocess, sys, time
+t = time.perf_counter()
+r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+wall = time.perf_counter() - t
+u = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"rc": r.returncode, "wall_s": wall, "cpu_s": u.ru_utime + u.ru_stime, "err": r.stderr.decode()[-400:],
+                  "peak_mib": u.ru_maxrss / 1024}))
+"""
+
+
+def _load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _verdict(value: float, budget: float) -> str:
+    return "PASS" if value <= budget else "FAIL"
+
 
 def main() -> None:
     if not MESHES.is_dir():
         print(f"meshes folder {MESHES} not found (set JNDLAB_MESHES)")
         return
-    print(f"{'case':48s} {'wall s':>7s} {'search s':>8s} {'peak MB':>8s} {'target':>7s} {'meshJND':>8s}  median JND, evals/vertex")
-    for label, mesh, light, n, target, cpp in CASES:
+    print(f"nproc {os.cpu_count()}, load average {_load()}")
+    print(f"{'case':46s} {'search s':>8s} {'(CPU s)':>8s} {'set-up s':>8s} {'peak MiB':>8s} {'budget':>9s} {'':4s} "
+          f"{'meshJND':>7s}  median JND, evals/vertex")
+    r = {}
+    for label, mesh, light, n, budget, cpp in CASES:
         out = subprocess.run([sys.executable, "-c", CHILD, str(MESHES / mesh), light, str(n)],
                              capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        ok = "" if target is None else ("ok" if r["total_s"] <= target and r["peak_mb"] <= 2048 else "MISSED")
-        tgt = "-" if target is None else f"<={target:g}"
-        print(f"{label:48s} {r['total_s']:7.3f} {r['search_s']:8.3f} {r['peak_mb']:8.0f} {tgt:>7s} {cpp:8.2f}  "
-              f"{r['median']:.4g}, {r['evals']:.2f} {ok}")
-    print(f"(wall = topology + search, after compiling; numba threads: {r['threads']}; first-call compile/cache load "
-          f"{r['compile_s']:.1f} s)")
+        tgt = "-" if budget is None else f"<= {budget:g} s"
+        verdict = "" if budget is None else _verdict(r["search_s"], budget)
+        print(f"{label:46s} {r['search_s']:8.3f} {r['search_cpu_s']:8.3f} {r['setup_s']:8.3f} {r['peak_mib']:8.0f} "
+              f"{tgt:>9s} {verdict:4s} {cpp:7.2f}  {r['median']:.4g}, {r['evals']:.2f}", flush=True)
+    print(f"(search = Profiler.thresholds after the first call; set-up = load_mesh + Profiler; numba threads: "
+          f"{r['threads']}; first call (imports, cache load) {r['compile_s']:.1f} s)")
+    with tempfile.TemporaryDirectory(prefix="bench_jnd.") as tmp:
+        cmd = [str(BIN / "jndlab"), "profile", str(MESHES / "horse.ply"), "--light", "independent", "--lights", "64",
+               "-o", str(Path(tmp) / "h.npy")]
+        out = subprocess.run([sys.executable, "-c", MEASURE, *cmd], capture_output=True, text=True, check=True)
+        m = json.loads(out.stdout)
+        if m["rc"] != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed: {m['err']}")
+    print(f"{'jndlab profile horse.ply --light independent --lights 64: peak memory':72s} {m['peak_mib']:7.1f} MiB "
+          f"budget <= {PEAK_BUDGET_MIB} MiB {_verdict(m['peak_mib'], PEAK_BUDGET_MIB)}  (whole process {m['wall_s']:.2f} s, "
+          f"CPU {m['cpu_s']:.2f} s; meshJND 95 MiB)")
+    print(f"(load average now {_load()})")
 
 
 if __name__ == "__main__":

@@ -132,8 +132,8 @@ def main() -> None:
         setup = json.loads(subprocess.run([sys.executable, "-c", SETUP, str(big)], capture_output=True, text=True,
                                           check=True).stdout)
         print(f"  CPU seconds: imports {setup['imports_s']:.2f}, loading + orientation {setup['load_orient_s']:.2f}, "
-              f"topology {setup['topology_s']:.2f}, Profiler set-up (topology again + pair normals, frequencies, "
-              f"frames) {setup['profiler_setup_s']:.2f} (reoriented: {setup['reoriented']})")
+              f"topology {setup['topology_s']:.2f}, Profiler set-up (the same topology, built once per mesh; pair normals, "
+              f"frequencies, frames) {setup['profiler_setup_s']:.2f} (reoriented: {setup['reoriented']})")
         r = _measure([jndlab, "profile", big, "-o", tmp / "big.npy", "--light", "independent", "--lights", "64"])
         _row("775,730 vertices, independent, 64 lights: whole process", r["wall_s"], "s", 15, r["cpu_s"])
         _row("775,730 vertices, independent, 64 lights: peak memory", r["peak_mib"], "MiB", 1024)

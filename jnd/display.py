@@ -140,6 +140,10 @@ class Display:
         }
 
 
+#: Segments per block in :meth:`Camera.segment_lengths_px`.
+_SEGMENT_BLOCK = 1 << 16
+
+
 def _unit(v, name: str) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     if v.shape != (3,) or not np.all(np.isfinite(v)):
@@ -344,6 +348,42 @@ class Camera:
             fallback = np.linalg.norm(np.asarray(q, float) - np.asarray(p, float), axis=-1) * self.focal_px / np.maximum(depth, 1e-300)
             length = np.where(behind, fallback, length)
         return length
+
+    def segment_lengths_px(self, points, start, end, *, projected=None) -> np.ndarray:
+        """:meth:`length_px` of the segments ``points[start] -> points[end]``, projecting each point once.
+
+        The same arithmetic as ``length_px(points[start], points[end])`` (the projection is row by
+        row, so projecting the points first and gathering gives the same numbers), without two
+        projections per segment; the segments are done in blocks, so temporaries stay small.
+
+        Parameters
+        ----------
+        points : (n, 3) float64, model units
+        start, end : (s,) int arrays
+            Indices into ``points``.
+        projected : (px (n, 2), depth (n,)), optional
+            ``project_px(points)`` if the caller has it already.
+
+        Returns
+        -------
+        (s,) float64, pixels
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        px, depth = self.project_px(pts) if projected is None else projected
+        start, end = np.asarray(start), np.asarray(end)
+        out = np.empty(start.shape[0])
+        for s in range(0, start.shape[0], _SEGMENT_BLOCK):
+            i, j = start[s:s + _SEGMENT_BLOCK], end[s:s + _SEGMENT_BLOCK]
+            with np.errstate(invalid="ignore"):  # end points in the camera's plane project to infinity
+                length = np.linalg.norm(px[j] - px[i], axis=-1)
+            dp, dq = depth[i], depth[j]
+            behind = (dp <= 0) | (dq <= 0)
+            if np.any(behind):
+                d = np.maximum(np.abs(dp), np.abs(dq))
+                fallback = np.linalg.norm(pts[j] - pts[i], axis=-1) * self.focal_px / np.maximum(d, 1e-300)
+                length = np.where(behind, fallback, length)
+            out[s:s + _SEGMENT_BLOCK] = length
+        return out
 
     def to_dict(self) -> dict:
         return {

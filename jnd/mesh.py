@@ -71,9 +71,23 @@ class Mesh:
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
 
+    def referenced_vertices(self) -> np.ndarray:
+        """(k, 3) float64: the vertices some face references, in file order (all vertices when there are no faces).
+
+        A boolean mask over the vertices (no sort); the vertices themselves when every one is referenced.
+        """
+        if not self.n_faces:
+            return self.vertices
+        merge = self.__dict__.get("_vertex_merge")  # jnd.topology.merge_vertices, when computed
+        if merge is not None and merge.n_referenced == self.n_vertices:
+            return self.vertices
+        used = np.zeros(self.n_vertices, dtype=bool)
+        used[self.faces.ravel()] = True
+        return self.vertices if used.all() else self.vertices[used]
+
     def bounds(self) -> np.ndarray:
         """(2, 3) bounding box of the referenced vertices."""
-        used = self.vertices[np.unique(self.faces)] if self.n_faces else self.vertices
+        used = self.referenced_vertices()
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
     def diagonal(self) -> float:

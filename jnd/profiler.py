@@ -214,8 +214,11 @@ def check_geometry(mesh: Mesh) -> float:
     """The bounding-box diagonal of ``mesh``, or a :class:`JndlabError` naming what makes its coordinates unusable:
     all vertices at one point, coordinates whose differences overflow, or an extent too small for
     double precision to resolve beside the coordinates' magnitude."""
+    cached = mesh.__dict__.get("_checked_diagonal")  # meshes are immutable: checked once
+    if cached is not None:
+        return cached
     src = mesh.source
-    used = mesh.vertices[np.unique(mesh.faces)] if mesh.n_faces else mesh.vertices
+    used = mesh.referenced_vertices()
     if used.size == 0:
         raise JndlabError(f"{src}: no vertices")
     lo, hi = used.min(axis=0), used.max(axis=0)
@@ -238,6 +241,7 @@ def check_geometry(mesh: Mesh) -> float:
         raise JndlabError(f"{src}: the model is {diagonal:.3g} across but its coordinates reach {magnitude:.3g}: "
                           f"double precision cannot resolve it (the extent must be at least {MIN_EXTENT_TO_COORDINATE:g} "
                           "of the largest coordinate); translate the mesh towards the origin")
+    mesh.__dict__["_checked_diagonal"] = diagonal
     return diagonal
 
 
@@ -328,11 +332,15 @@ class Profiler:
         topo = self.topology
         self._na0, self._nb0 = topo.pair_normals()
         pos = topo.positions
-        f0 = self.display.cycles_per_degree(self.camera.length_px(pos[topo.pairs[:, 2]], pos[topo.pairs[:, 3]]))
+        px, depth = self.camera.project_px(pos)  # each vertex projected once, for every pair and the test below
+        f0 = self.display.cycles_per_degree(
+            self.camera.segment_lengths_px(pos, topo.pairs[:, 2], topo.pairs[:, 3], projected=(px, depth)))
+        del px
         self.pair_frequency_cpd = f0
         self._sens0 = np.ascontiguousarray(self.model.csf(f0))
         #: (nu,) bool: merged vertices behind the camera (or in its plane).
-        self.behind_camera = -self.camera.to_eye(pos)[:, 2] <= 0.0
+        self.behind_camera = depth <= 0.0
+        del depth
         # A pair counts only with its four corners in front of the camera: encoded as a negative
         # sensitivity, which the kernel treats as "does not count".
         if np.any(self.behind_camera):

@@ -212,6 +212,21 @@ def sort_keys(keys: np.ndarray, key_bound: int) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
+def _sort_keys_in_place(keys: np.ndarray, key_bound: int) -> np.ndarray:
+    """:func:`sort_keys` of ``keys``, overwriting them (the caller's own copy): the same order without a
+    second array of n int64 (the indices are or-ed in by blocks)."""
+    n = keys.size
+    shift = max(int(n - 1).bit_length(), 1)
+    if n and int(key_bound - 1).bit_length() + shift <= 63:
+        keys <<= shift
+        for s in range(0, n, _CHUNK):
+            keys[s:s + _CHUNK] |= np.arange(s, min(s + _CHUNK, n), dtype=np.int64)
+        keys.sort()
+        keys &= (1 << shift) - 1
+        return keys
+    return np.argsort(keys, kind="stable")
+
+
 def _sorted_keys(keys: np.ndarray, key_bound: int) -> tuple[np.ndarray, np.ndarray]:
     """``(keys[order], order)`` with ``order`` the stable argsort of int64 ``keys`` (see :func:`sort_keys`);
     ``keys`` itself is overwritten."""
@@ -271,7 +286,7 @@ class EdgePairing:
     """Result of :func:`pair_faces`: the face pairs of a triangle list and its edge counts."""
 
     pairs: np.ndarray          # (p, 4) int64 (e0, e1, a, b)
-    pair_faces: np.ndarray     # (p, 2) int64 indices of face A and face B
+    pair_faces: np.ndarray | None  # (p, 2) int64 indices of face A and face B (None: not asked for)
     boundary_edges: int
     nonmanifold_edges: int
     inconsistent_edges: int
@@ -295,7 +310,7 @@ def pair_faces(faces, n_vertices: int | None = None) -> EdgePairing:
     return _pairing(emap, f)
 
 
-def _pairing(emap: EdgeMap, f: np.ndarray) -> EdgePairing:
+def _pairing(emap: EdgeMap, f: np.ndarray, *, with_faces: bool = True) -> EdgePairing:
     u, order, start, count = emap.u, emap.order, emap.start, emap.count
     two = start[count == 2]
     h1, h2 = order[two], order[two + 1]
@@ -310,11 +325,16 @@ def _pairing(emap: EdgeMap, f: np.ndarray) -> EdgePairing:
     pairs[:, 3] = flat[h2 - h2 % 3 + (h2 + 2) % 3]
     folded = pairs[:, 2] == pairs[:, 3]
     n_folded = int(folded.sum())
-    pair_faces = np.empty((h1.size, 2), dtype=np.int64)
-    pair_faces[:, 0] = h1 // 3
-    pair_faces[:, 1] = h2 // 3
+    if with_faces:
+        pair_faces = np.empty((h1.size, 2), dtype=np.int64)
+        pair_faces[:, 0] = h1 // 3
+        pair_faces[:, 1] = h2 // 3
+    else:
+        pair_faces = None
+    del h1, h2
     if n_folded:
-        pairs, pair_faces = pairs[~folded], pair_faces[~folded]
+        pairs = pairs[~folded]
+        pair_faces = None if pair_faces is None else pair_faces[~folded]
     return EdgePairing(
         pairs=pairs,
         pair_faces=pair_faces,
@@ -402,20 +422,32 @@ def build_topology(mesh: Mesh) -> Topology:
     """Merge duplicate vertices, drop degenerate faces, and build the face pairs and vertex incidence.
 
     Vectorised throughout: edges and incidences are grouped by sorting integer keys
-    (:func:`sort_keys`), per-vertex sums are bincounts.
+    (:func:`sort_keys`), per-vertex sums are bincounts; per-face and per-pair arithmetic runs in
+    blocks of rows, so temporaries stay a few MiB whatever the mesh.  The result is computed once
+    per :class:`~jnd.mesh.Mesh` (meshes are immutable): a second call returns the same object.
     """
+    cached_topology = mesh.__dict__.get("_topology")
+    if cached_topology is not None:
+        return cached_topology
     merge = merge_vertices(mesh)
     file_to_merged, positions = merge.file_to_merged, merge.positions
     n_file = file_to_merged.shape[0]
     nu = positions.shape[0]
-    mfaces = file_to_merged[mesh.faces]
+    # Every file vertex referenced and none merged: merged indices are the file's, the faces are the mesh's.
+    identity = merge.n_referenced == n_file and nu == n_file
+    mfaces = mesh.faces if identity else file_to_merged[mesh.faces]
+    m_all = mfaces.shape[0]
 
-    # Degenerate faces.
+    # Degenerate faces (the cross product and its norm row by row, in blocks).
     diag = float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))) if nu else 0.0
-    p0 = positions[mfaces[:, 0]]
-    cross = np.cross(positions[mfaces[:, 1]] - p0, positions[mfaces[:, 2]] - p0)
-    del p0
-    double_area = np.linalg.norm(cross, axis=1)
+    cross = np.empty((m_all, 3))
+    double_area = np.empty(m_all)
+    for s in range(0, m_all, _CHUNK):
+        f = mfaces[s:s + _CHUNK]
+        p0 = positions[f[:, 0]]
+        c = np.cross(positions[f[:, 1]] - p0, positions[f[:, 2]] - p0)
+        cross[s:s + _CHUNK] = c
+        double_area[s:s + _CHUNK] = np.linalg.norm(c, axis=1)
     repeated = (mfaces[:, 0] == mfaces[:, 1]) | (mfaces[:, 1] == mfaces[:, 2]) | (mfaces[:, 0] == mfaces[:, 2])
     degenerate = repeated | (double_area <= (1e-10 * diag) ** 2)
     good = ~degenerate
@@ -423,12 +455,21 @@ def build_topology(mesh: Mesh) -> Topology:
     gfaces = mfaces if all_good else mfaces[good]
     gcross = cross if all_good else cross[good]
     garea2 = double_area if all_good else double_area[good]
-    unit_face_normals = gcross / garea2[:, None]
+    del cross, double_area
     m = gfaces.shape[0]
+
+    # Area-weighted vertex normals (from the unnormalised cross products), then the unit face
+    # normals in place: gcross / garea2, the same numbers without another (m, 3) array.
+    vertex_normals = _normalise(_corner_sums(gfaces, gcross, nu))
+    for s in range(0, m, _CHUNK):
+        gcross[s:s + _CHUNK] /= garea2[s:s + _CHUNK, None]
+    unit_face_normals = gcross
+    del gcross, garea2
 
     cached = mesh.__dict__.pop("_edge_map_valid", None)  # from jnd.orientation (faces without repeated indices); used once
     emap = cached if cached is not None and np.array_equal(degenerate, repeated) else edge_map(gfaces, nu)
-    pairing = _pairing(emap, gfaces)
+    del cached, repeated, good
+    pairing = _pairing(emap, gfaces, with_faces=False)
     pairs = pairing.pairs
 
     # Lowest-index neighbour of each vertex, from the edges (lo, hi) sorted by lo then hi: a vertex's
@@ -441,30 +482,33 @@ def build_topology(mesh: Mesh) -> Topology:
         np.minimum.at(ref, hi, lo)
         del lo, hi, head
     ref[ref == np.iinfo(np.int64).max] = -1
-    del emap, cached
+    del emap
 
     # Vertex -> pairs incidence (each pair affects its four vertices), role-major within a vertex.
     n_pairs = pairs.shape[0]
-    inc_vertex = pairs.T.ravel()  # role-major: all e0, then e1, a, b
+    inc_vertex = pairs.T.ravel()  # role-major: all e0, then e1, a, b (a copy, sorted in place below)
     vertex_ptr = np.zeros(nu + 1, dtype=np.int64)
     np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
-    vertex_pair = sort_keys(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
+    vertex_pair = _sort_keys_in_place(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
     del inc_vertex
     if n_pairs:
         vertex_role = vertex_pair // n_pairs
-        vertex_pair -= vertex_role * n_pairs
+        np.remainder(vertex_pair, n_pairs, out=vertex_pair)  # = vertex_pair - role * n_pairs (non-negative)
     else:
         vertex_role = np.zeros(0, dtype=np.int64)
 
-    # Area-weighted vertex normals and alpha_bar.
-    vertex_normals = _normalise(_corner_sums(gfaces, gcross, nu))
-    del gcross, cross
+    # alpha_bar: pi/2 - the mean angle between a vertex's normal and its faces' normals.
     corner_v = gfaces.ravel()
     cosang = np.empty((m, 3))
-    for k in range(3):  # the corners face by face, as gfaces.ravel() lists them
-        cosang[:, k] = np.sum(vertex_normals[gfaces[:, k]] * unit_face_normals, axis=1)
-    cosang = np.clip(cosang.ravel(), -1.0, 1.0)
-    ang_sum = np.bincount(corner_v, weights=np.arccos(cosang), minlength=nu)
+    for s in range(0, m, _CHUNK):
+        g, u = gfaces[s:s + _CHUNK], unit_face_normals[s:s + _CHUNK]
+        for k in range(3):  # the corners face by face, as gfaces.ravel() lists them
+            cosang[s:s + _CHUNK, k] = np.sum(vertex_normals[g[:, k]] * u, axis=1)
+    cosang = cosang.ravel()
+    np.clip(cosang, -1.0, 1.0, out=cosang)
+    np.arccos(cosang, out=cosang)
+    ang_sum = np.bincount(corner_v, weights=cosang, minlength=nu)
+    del cosang
     deg = np.bincount(corner_v, minlength=nu)
     with np.errstate(invalid="ignore", divide="ignore"):
         alpha_bar = np.where(deg > 0, np.pi / 2 - ang_sum / np.maximum(deg, 1), np.pi / 2)
@@ -479,7 +523,7 @@ def build_topology(mesh: Mesh) -> Topology:
         "folded_pairs": pairing.folded_pairs,
         "pairs": int(n_pairs),
     }
-    return Topology(
+    topology = Topology(
         positions=positions,
         file_to_merged=file_to_merged,
         faces=np.ascontiguousarray(gfaces),
@@ -493,3 +537,5 @@ def build_topology(mesh: Mesh) -> Topology:
         reference_neighbour=ref,
         counts=counts,
     )
+    mesh.__dict__["_topology"] = topology
+    return topology
