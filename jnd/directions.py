@@ -34,9 +34,11 @@ def random_directions(n: int, rng: np.random.Generator) -> np.ndarray:
 
 def vertex_frames(topology: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per merged vertex ``(normal, t1, t2)``, each (nu, 3); ``t1`` points to the reference neighbour."""
-    normals = topology.vertex_normals.copy()
+    normals = topology.vertex_normals
     missing = np.linalg.norm(normals, axis=1) == 0
-    normals[missing] = (0.0, 0.0, 1.0)  # vertices of degenerate faces only: they affect no pair anyway
+    if np.any(missing):  # a copy only then (otherwise the topology's normals, which are not changed here)
+        normals = normals.copy()
+        normals[missing] = (0.0, 0.0, 1.0)  # vertices of degenerate faces only: they affect no pair anyway
     ref = topology.reference_neighbour
     towards = np.where((ref >= 0)[:, None], topology.positions[np.maximum(ref, 0)] - topology.positions, 0.0)
     t1, t2 = tangent_frames(normals, towards)

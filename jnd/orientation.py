@@ -170,8 +170,9 @@ def _union_with_parity(n, a, b, same):
 def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     """Which faces of ``mesh`` to flip: ``(flip (m,) bool, report)`` (see the module docstring)."""
     merge = merge_vertices(mesh)
-    mf = merge.file_to_merged[mesh.faces]
     nu = merge.positions.shape[0]
+    # Every file vertex referenced and none merged: the merged indices are the file's.
+    mf = mesh.faces if merge.n_referenced == mesh.n_vertices == nu else merge.file_to_merged[mesh.faces]
     m = mf.shape[0]
     repeated = (mf[:, 0] == mf[:, 1]) | (mf[:, 1] == mf[:, 2]) | (mf[:, 0] == mf[:, 2])
     valid = np.flatnonzero(~repeated)
@@ -191,8 +192,13 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     flip_raw = flip_raw.astype(bool)
 
     # Components, their sizes and which ones are closed or non-orientable.
-    comp_ids, comp = np.unique(root, return_inverse=True)
-    n_comp = comp_ids.size
+    # Components numbered by their root (the lowest face index, root[r] == r), as np.unique(root) would.
+    is_root = root == np.arange(k)
+    n_comp = int(np.count_nonzero(is_root))
+    comp = np.cumsum(is_root)
+    comp -= 1
+    comp = comp[root]
+    del is_root
     size = np.bincount(comp, minlength=n_comp)
     open_he = np.repeat(count != 2, count)           # half-edges on boundary or non-manifold edges
     open_face = np.zeros(k, dtype=bool)
@@ -295,6 +301,7 @@ def orient(mesh: Mesh, *, keep: bool = False) -> Mesh:
     out.__dict__["_vertex_merge"] = merge  # same vertices, same referenced set
     emap = mesh.__dict__.get("_edge_map_valid")  # present when no face has a repeated index
     if emap is not None:
+        identity = merge.n_referenced == mesh.n_vertices == merge.positions.shape[0]
         out.__dict__["_edge_map_valid"] = emap if faces is mesh.faces else \
-            _flipped_edge_map(emap, merge.file_to_merged[out.faces], flip)
+            _flipped_edge_map(emap, out.faces if identity else merge.file_to_merged[out.faces], flip)
     return out

@@ -333,11 +333,10 @@ class Profiler:
         self._na0, self._nb0 = topo.pair_normals()
         pos = topo.positions
         px, depth = self.camera.project_px(pos)  # each vertex projected once, for every pair and the test below
-        f0 = self.display.cycles_per_degree(
-            self.camera.segment_lengths_px(pos, topo.pairs[:, 2], topo.pairs[:, 3], projected=(px, depth)))
+        f0 = self._pair_frequencies(projected=(px, depth))
         del px
-        self.pair_frequency_cpd = f0
         self._sens0 = np.ascontiguousarray(self.model.csf(f0))
+        del f0  # recomputed by pair_frequency_cpd when asked: the search needs the sensitivities only
         #: (nu,) bool: merged vertices behind the camera (or in its plane).
         self.behind_camera = depth <= 0.0
         del depth
@@ -352,6 +351,16 @@ class Profiler:
         self._model = np.array(self.model.as_tuple(), float)
         self._csf_max = csf_upper_bound(self.model, self.display.nyquist_cpd)
         self._max_pairs = int(np.diff(topo.vertex_ptr).max()) if topo.n_vertices else 0
+
+    def _pair_frequencies(self, *, projected=None) -> np.ndarray:
+        topo = self.topology
+        return self.display.cycles_per_degree(
+            self.camera.segment_lengths_px(topo.positions, topo.pairs[:, 2], topo.pairs[:, 3], projected=projected))
+
+    @property
+    def pair_frequency_cpd(self) -> np.ndarray:
+        """(p,) float64, cycles per degree: the frequency of every face pair on screen, undisplaced (Eq. 4)."""
+        return self._pair_frequencies()
 
     # ------------------------------------------------------------------ inputs
 
@@ -476,7 +485,7 @@ class Profiler:
         source = self._direction_source(direction, n_tangent, seed)
         merged = self._select(vertices)
         ok = merged >= 0
-        uniq, back = np.unique(merged[ok], return_inverse=True)
+        uniq, back = _unique_inverse(merged[ok])
         n_dirs = source[1] if source[0] == "tangent" else 1
         n_l = n_lights if isinstance(light, str) and light == "independent" else 1
         name = f"n_tangent={n_dirs}" if source[0] == "tangent" else f"n_lights={n_l}"
@@ -506,11 +515,17 @@ class Profiler:
         behind = self.behind_camera[uniq]
         flags[behind] |= kernel.FLAG_BEHIND_CAMERA
 
-        out_d = np.full(merged.size, np.nan)
-        out_p = np.full(merged.size, np.nan)
-        out_f = np.full(merged.size, -1, dtype=np.int64)
-        out_e = np.zeros(merged.size, dtype=np.int64)
-        out_d[ok], out_p[ok], out_f[ok], out_e[ok] = d[back], p[back], flags[back], evals[back]
+        if back is None and uniq.size == merged.size:  # every selected vertex computed once, in order
+            out_d, out_p, out_f, out_e = d, p, flags, evals
+        else:
+            out_d = np.full(merged.size, np.nan)
+            out_p = np.full(merged.size, np.nan)
+            out_f = np.full(merged.size, -1, dtype=np.int64)
+            out_e = np.zeros(merged.size, dtype=np.int64)
+            if back is None:
+                out_d[ok], out_p[ok], out_f[ok], out_e[ok] = d, p, flags, evals
+            else:
+                out_d[ok], out_p[ok], out_f[ok], out_e[ok] = d[back], p[back], flags[back], evals[back]
         settings = self._settings(
             direction=direction if isinstance(direction, str) else "field",
             n_tangent=int(n_dirs) if source[0] == "tangent" else None,
@@ -659,6 +674,15 @@ class Profiler:
         if file_ids.size and (file_ids.min() < 0 or file_ids.max() >= n_file):
             raise ValueError(f"vertices: indices must be in [0, {n_file - 1}]")
         return self.topology.file_to_merged[file_ids]
+
+
+def _unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """``np.unique(values, return_inverse=True)``, with ``None`` for the inverse when ``values`` are strictly
+    increasing (the whole mesh, or sorted selections: then the unique values are ``values`` themselves and the
+    inverse is ``arange``), without sorting them."""
+    if values.size < 2 or bool(np.all(values[1:] > values[:-1])):
+        return values, None
+    return np.unique(values, return_inverse=True)
 
 
 _PROFILER_KEYS = ("display", "camera", "fov_deg", "camera_distance", "model", "light_band")

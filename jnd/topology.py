@@ -310,6 +310,10 @@ def pair_faces(faces, n_vertices: int | None = None) -> EdgePairing:
     return _pairing(emap, f)
 
 
+#: Half-edge ``3f + k`` (corner k to k + 1 of face f) is opposite corner ``(k + 2) % 3``: ``3f + k + _TO_OPPOSITE_CORNER[k]``.
+_TO_OPPOSITE_CORNER = np.array([2, -1, -1], dtype=np.int64)
+
+
 def _pairing(emap: EdgeMap, f: np.ndarray, *, with_faces: bool = True) -> EdgePairing:
     u, order, start, count = emap.u, emap.order, emap.start, emap.count
     two = start[count == 2]
@@ -321,8 +325,8 @@ def _pairing(emap: EdgeMap, f: np.ndarray, *, with_faces: bool = True) -> EdgePa
     pairs = np.empty((h1.size, 4), dtype=np.int64)
     pairs[:, 0] = u[h1]
     pairs[:, 1] = emap.v[h1]
-    pairs[:, 2] = flat[h1 - h1 % 3 + (h1 + 2) % 3]  # the corner opposite each half-edge
-    pairs[:, 3] = flat[h2 - h2 % 3 + (h2 + 2) % 3]
+    pairs[:, 2] = flat[h1 + _TO_OPPOSITE_CORNER[h1 % 3]]  # the corner opposite each half-edge
+    pairs[:, 3] = flat[h2 + _TO_OPPOSITE_CORNER[h2 % 3]]
     folded = pairs[:, 2] == pairs[:, 3]
     n_folded = int(folded.sum())
     if with_faces:
