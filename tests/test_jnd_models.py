@@ -69,6 +69,25 @@ def test_camera_projection_known_segment():
     assert tilted == pytest.approx(93.5307 * math.cos(math.pi / 4), rel=0.01)
 
 
+def test_segment_lengths_px_equal_length_px_bit_for_bit(rng):
+    # segment_lengths_px projects each point once and gathers; the numbers must be length_px's exactly,
+    # including segments with an end behind the camera (its fallback) and in the camera's plane, and
+    # over more segments than one block.
+    from jnd.display import _SEGMENT_BLOCK
+
+    cam = Camera(position=(0.3, 0.2, 2.0), target=(0, 0, 0), fov_deg=60, viewport_px=(1920, 1080))
+    pts = rng.normal(size=(500, 3))
+    pts[:20, 2] = 3.0 + rng.random(20)  # behind the camera (it looks towards -z from z = 2)
+    pts[20] = np.asarray(cam.position) + cam.basis()[0]  # depth 0: in the camera's plane, one unit to its right
+    n = _SEGMENT_BLOCK + 1000
+    i, j = rng.integers(0, 500, n), rng.integers(0, 500, n)
+    i[:50] = 20
+    expected = cam.length_px(pts[i], pts[j])
+    got = cam.segment_lengths_px(pts, i, j)
+    assert got.shape == (n,)
+    assert got.tobytes() == expected.tobytes()
+
+
 def test_camera_view_projection_matches_project_px():
     cam = Camera(position=(1, 2, 3), target=(0.2, -0.1, 0.3), up=(0, 0, 1), fov_deg=40, viewport_px=(800, 600))
     pts = np.array([[0.1, 0.2, 0.3], [-0.3, 0.1, 0.5]])

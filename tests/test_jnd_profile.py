@@ -292,6 +292,18 @@ def test_unreferenced_vertices_get_nan(mesh_path):
     assert res.summary()["unreferenced_vertices"] == 1113
 
 
+def test_selected_vertices_get_the_whole_profiles_values(mesh_path):
+    # A selection (sorted, unsorted with repeats, with unreferenced vertices) is computed on its distinct
+    # merged vertices and mapped back: every array equals the whole profile's at those indices, bit for bit.
+    prof = Profiler(mesh_path("stanford-bunny.obj"))
+    whole = prof.thresholds()
+    unreferenced = np.flatnonzero(np.isnan(whole.jnd))[:3]
+    for sel in (np.arange(100, 400), np.array([7, 3, 3, 500, 7, 0]), np.r_[unreferenced, 10, 11, unreferenced[0]]):
+        part = prof.thresholds(vertices=sel)
+        for name in ("jnd", "flags", "visibility", "evaluations"):
+            assert getattr(part, name).tobytes() == getattr(whole, name)[sel].tobytes(), (name, sel)
+
+
 def test_option_validation(cow):
     prof = Profiler(cow)
     with pytest.raises(ValueError, match="direction='sideways'"):

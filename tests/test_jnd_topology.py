@@ -74,6 +74,34 @@ def test_sort_keys_is_a_stable_argsort(rng):
     np.testing.assert_array_equal(sort_keys(big, 2**62), np.argsort(big, kind="stable"))
 
 
+def test_sort_keys_in_place_is_the_same_stable_argsort(rng):
+    # More keys than one block of or-ed indices (_CHUNK), and the argsort path when keys are too large.
+    from jnd.topology import _CHUNK, _sort_keys_in_place
+
+    keys = rng.integers(0, 700, size=3 * _CHUNK + 17)
+    np.testing.assert_array_equal(_sort_keys_in_place(keys.copy(), 700), np.argsort(keys, kind="stable"))
+    big = rng.integers(0, 2**62, size=1000)
+    np.testing.assert_array_equal(_sort_keys_in_place(big.copy(), 2**62), np.argsort(big, kind="stable"))
+
+
+def test_topology_is_built_once_per_mesh(mesh_path):
+    # The profile, roughness and the benchmarks ask for the topology of one mesh more than once.
+    mesh = load_mesh(mesh_path("cow.obj"))
+    assert build_topology(mesh) is build_topology(mesh)
+    assert build_topology(mesh.with_vertices(mesh.vertices * 2.0)) is not build_topology(mesh)
+
+
+@pytest.mark.parametrize("name", ["stanford-bunny.obj", "cow.obj"])
+def test_referenced_vertices_are_those_np_unique_selects(mesh_path, name):
+    # stanford-bunny.obj has 1,113 unreferenced vertices (meshes README); cow.obj none.
+    mesh = load_mesh(mesh_path(name))
+    expected = mesh.vertices[np.unique(mesh.faces)]
+    np.testing.assert_array_equal(mesh.referenced_vertices(), expected)
+    fresh = Mesh(mesh.vertices, mesh.faces, "no cached merge")
+    np.testing.assert_array_equal(fresh.referenced_vertices(), expected)
+    np.testing.assert_array_equal(fresh.bounds(), np.stack([expected.min(axis=0), expected.max(axis=0)]))
+
+
 def test_pair_faces_matches_the_previous_implementation(rng):
     faces = rng.integers(0, 30, size=(300, 3))
     faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
