@@ -87,6 +87,9 @@ class Mesh:
 
     def bounds(self) -> np.ndarray:
         """(2, 3) bounding box of the referenced vertices."""
+        merge = self.__dict__.get("_vertex_merge")  # jnd.topology.merge_vertices, when computed
+        if merge is not None and merge.is_identity and self.n_faces:
+            return merge.bounds()  # the same vertices in the same order: the same numbers, computed once
         used = self.referenced_vertices()
         return np.stack([used.min(axis=0), used.max(axis=0)])
 

@@ -172,7 +172,7 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     merge = merge_vertices(mesh)
     nu = merge.positions.shape[0]
     # Every file vertex referenced and none merged: the merged indices are the file's.
-    mf = mesh.faces if merge.n_referenced == mesh.n_vertices == nu else merge.file_to_merged[mesh.faces]
+    mf = mesh.faces if merge.is_identity else merge.file_to_merged[mesh.faces]
     m = mf.shape[0]
     repeated = (mf[:, 0] == mf[:, 1]) | (mf[:, 1] == mf[:, 2]) | (mf[:, 0] == mf[:, 2])
     valid = np.flatnonzero(~repeated)
@@ -223,7 +223,7 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
         # The sign of the volume does not change with a positive scale either: coordinates divided by the
         # half-extent keep the cubes in range for any finite model (1e200 overflows a cube otherwise).
         pos = merge.positions
-        lo, hi = pos.min(axis=0), pos.max(axis=0)
+        lo, hi = merge.bounds()
         centre = lo / 2.0 + hi / 2.0
         scale = float(np.max(hi / 2.0 - lo / 2.0))
         scale = scale if np.isfinite(scale) and scale > 0.0 else 1.0
@@ -301,7 +301,6 @@ def orient(mesh: Mesh, *, keep: bool = False) -> Mesh:
     out.__dict__["_vertex_merge"] = merge  # same vertices, same referenced set
     emap = mesh.__dict__.get("_edge_map_valid")  # present when no face has a repeated index
     if emap is not None:
-        identity = merge.n_referenced == mesh.n_vertices == merge.positions.shape[0]
         out.__dict__["_edge_map_valid"] = emap if faces is mesh.faces else \
-            _flipped_edge_map(emap, out.faces if identity else merge.file_to_merged[out.faces], flip)
+            _flipped_edge_map(emap, out.faces if merge.is_identity else merge.file_to_merged[out.faces], flip)
     return out

@@ -221,7 +221,7 @@ def check_geometry(mesh: Mesh) -> float:
     used = mesh.referenced_vertices()
     if used.size == 0:
         raise JndlabError(f"{src}: no vertices")
-    lo, hi = used.min(axis=0), used.max(axis=0)
+    lo, hi = mesh.bounds() if mesh.n_faces else (used.min(axis=0), used.max(axis=0))
     magnitude = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
     with np.errstate(over="ignore", invalid="ignore"):
         span = hi - lo

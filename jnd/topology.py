@@ -92,10 +92,12 @@ class Topology:
         return int(self.pairs.shape[0])
 
     def diagonal(self) -> float:
-        return float(np.linalg.norm(self.positions.max(axis=0) - self.positions.min(axis=0)))
+        lo, hi = self.bounds()
+        return float(np.linalg.norm(hi - lo))
 
     def bounds(self) -> np.ndarray:
-        return np.stack([self.positions.min(axis=0), self.positions.max(axis=0)])
+        """(2, 3) float64: min and max of ``positions`` (computed once)."""
+        return _cached_bounds(self, self.positions)
 
     def pair_normals(self, positions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Unit normals ``(nA, nB)`` of every pair's two faces ((p, 3) each), for ``positions`` (default: the mesh's)."""
@@ -109,7 +111,9 @@ class Topology:
             d = e1 - e0
             na[s:s + _CHUNK] = _cross(d, pos[p[:, 2]] - e0)
             nb[s:s + _CHUNK] = _cross(-d, pos[p[:, 3]] - e1)
-        return _normalise_in_place(na), _normalise_in_place(nb)
+            _normalise_in_place(na[s:s + _CHUNK])  # row by row: the same numbers as over the whole array
+            _normalise_in_place(nb[s:s + _CHUNK])
+        return na, nb
 
     def to_file_order(self, values: np.ndarray, fill=np.nan) -> np.ndarray:
         """Map per-merged-vertex values (nu, ...) to the input file's vertices (n, ...); unreferenced get ``fill``."""
@@ -367,6 +371,26 @@ class VertexMerge:
     positions: np.ndarray
     n_referenced: int
 
+    @property
+    def is_identity(self) -> bool:
+        """Every file vertex referenced and none merged: merged indices are the file's, ``positions`` its vertices."""
+        return self.n_referenced == self.file_to_merged.shape[0] == self.positions.shape[0]
+
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float64: ``positions.min(axis=0)`` and ``max(axis=0)``, computed once (a copy is returned)."""
+        return _cached_bounds(self, self.positions)
+
+
+def _cached_bounds(owner, positions: np.ndarray) -> np.ndarray:
+    """``np.stack([positions.min(axis=0), positions.max(axis=0)])``, kept in ``owner.__dict__`` (a frozen
+    dataclass over immutable data); the orientation, the topology, the geometry check and the camera
+    framing all ask for it."""
+    b = owner.__dict__.get("_bounds")
+    if b is None:
+        b = np.stack([positions.min(axis=0), positions.max(axis=0)])
+        owner.__dict__["_bounds"] = b
+    return b.copy()
+
 
 def merge_vertices(mesh: Mesh) -> VertexMerge:
     """Merge the referenced vertices of ``mesh`` that share a position (exact equality; -0.0 == 0.0).
@@ -438,12 +462,16 @@ def build_topology(mesh: Mesh) -> Topology:
     n_file = file_to_merged.shape[0]
     nu = positions.shape[0]
     # Every file vertex referenced and none merged: merged indices are the file's, the faces are the mesh's.
-    identity = merge.n_referenced == n_file and nu == n_file
+    identity = merge.is_identity
     mfaces = mesh.faces if identity else file_to_merged[mesh.faces]
     m_all = mfaces.shape[0]
 
     # Degenerate faces (the cross product and its norm row by row, in blocks).
-    diag = float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))) if nu else 0.0
+    if nu:
+        lo, hi = merge.bounds()
+        diag = float(np.linalg.norm(hi - lo))
+    else:
+        diag = 0.0
     cross = np.empty((m_all, 3))
     double_area = np.empty(m_all)
     for s in range(0, m_all, _CHUNK):
@@ -541,5 +569,7 @@ def build_topology(mesh: Mesh) -> Topology:
         reference_neighbour=ref,
         counts=counts,
     )
+    if "_bounds" in merge.__dict__:
+        topology.__dict__["_bounds"] = merge.__dict__["_bounds"]  # the same positions
     mesh.__dict__["_topology"] = topology
     return topology
