@@ -25,6 +25,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from _process import measure  # benchmarks/_process.py (this folder is on sys.path)
+
 MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 BIN = Path(sys.executable).parent
 
@@ -63,18 +65,6 @@ print(json.dumps({
 }))
 """
 
-# Runs a command and reports its wall time, CPU time and the peak resident memory of that child alone.
-MEASURE = r"""
-import json, resource, subprocess, sys, time
-t = time.perf_counter()
-r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-wall = time.perf_counter() - t
-u = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": r.returncode, "wall_s": wall, "cpu_s": u.ru_utime + u.ru_stime, "err": r.stderr.decode()[-400:],
-                  "peak_mib": u.ru_maxrss / 1024}))
-"""
-
-
 def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -104,10 +94,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_jnd.") as tmp:
         cmd = [str(BIN / "jndlab"), "profile", str(MESHES / "horse.ply"), "--light", "independent", "--lights", "64",
                "-o", str(Path(tmp) / "h.npy")]
-        out = subprocess.run([sys.executable, "-c", MEASURE, *cmd], capture_output=True, text=True, check=True)
-        m = json.loads(out.stdout)
-        if m["rc"] != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed: {m['err']}")
+        m = measure(cmd)
     print(f"{'jndlab profile horse.ply --light independent --lights 64: peak memory':72s} {m['peak_mib']:7.1f} MiB "
           f"budget <= {PEAK_BUDGET_MIB} MiB {_verdict(m['peak_mib'], PEAK_BUDGET_MIB)}  (whole process {m['wall_s']:.2f} s, "
           f"CPU {m['cpu_s']:.2f} s; meshJND 95 MiB)")

@@ -27,19 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from _process import measure  # benchmarks/_process.py (this folder is on sys.path)
+
 MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 BIN = Path(sys.executable).parent
-
-# Runs a command and reports its wall time and the peak resident memory of that child alone.
-MEASURE = r"""
-import json, resource, subprocess, sys, time
-t = time.perf_counter()
-r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-wall = time.perf_counter() - t
-u = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": r.returncode, "wall_s": wall, "cpu_s": u.ru_utime + u.ru_stime, "err": r.stderr.decode()[-400:],
-                  "peak_mib": u.ru_maxrss / 1024}))
-"""
 
 FIRST_RUN = r"""
 import contextlib, io, sys
@@ -75,14 +66,6 @@ print(json.dumps({"imports_s": t1 - t0, "load_orient_s": t2 - t1, "topology_s": 
 """
 
 
-def _measure(cmd: list[str]) -> dict:
-    out = subprocess.run([sys.executable, "-c", MEASURE, *map(str, cmd)], capture_output=True, text=True, check=True)
-    r = json.loads(out.stdout)
-    if r["rc"] != 0:
-        raise RuntimeError(f"{' '.join(map(str, cmd))} failed: {r['err']}")
-    return r
-
-
 def _row(label: str, value: float, unit: str, budget: float, cpu_s: float | None = None) -> None:
     verdict = "PASS" if value <= budget else "FAIL"
     cpu = "" if cpu_s is None else f"  (CPU {cpu_s:.2f} s)"
@@ -110,12 +93,12 @@ def main() -> None:
     print(f"nproc {os.cpu_count()}, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="bench_startup.") as tmp:
         tmp = Path(tmp)
-        helps = [_measure([jndlab, "--help"]) for _ in range(5)]
+        helps = [measure([jndlab, "--help"]) for _ in range(5)]
         _row("jndlab --help (median of 5)", statistics.median(r["wall_s"] for r in helps), "s", 0.3,
              statistics.median(r["cpu_s"] for r in helps))
 
         horse = MESHES / "horse.ply"
-        runs = [_measure([jndlab, "profile", horse, "-o", tmp / "h.npy", "--overwrite"]) for _ in range(3)]
+        runs = [measure([jndlab, "profile", horse, "-o", tmp / "h.npy", "--overwrite"]) for _ in range(3)]
         _row("jndlab profile horse.ply -o h.npy, fixed light (median of 3)",
              statistics.median(r["wall_s"] for r in runs), "s", 0.9, statistics.median(r["cpu_s"] for r in runs))
 
@@ -134,7 +117,7 @@ def main() -> None:
         print(f"  CPU seconds: imports {setup['imports_s']:.2f}, loading + orientation {setup['load_orient_s']:.2f}, "
               f"topology {setup['topology_s']:.2f}, Profiler set-up (the same topology, built once per mesh; pair normals, "
               f"frequencies, frames) {setup['profiler_setup_s']:.2f} (reoriented: {setup['reoriented']})")
-        r = _measure([jndlab, "profile", big, "-o", tmp / "big.npy", "--light", "independent", "--lights", "64"])
+        r = measure([jndlab, "profile", big, "-o", tmp / "big.npy", "--light", "independent", "--lights", "64"])
         _row("775,730 vertices, independent, 64 lights: whole process", r["wall_s"], "s", 15, r["cpu_s"])
         _row("775,730 vertices, independent, 64 lights: peak memory", r["peak_mib"], "MiB", 1024)
     print(f"(load average now {' '.join(f'{x:.2f}' for x in os.getloadavg())})")
