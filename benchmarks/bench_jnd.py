@@ -95,9 +95,13 @@ def main() -> None:
         cmd = [str(BIN / "jndlab"), "profile", str(MESHES / "horse.ply"), "--light", "independent", "--lights", "64",
                "-o", str(Path(tmp) / "h.npy")]
         m = measure(cmd)
+    # the floor under any mesh: Python, numpy, the kernel module and numba's CPU target started (jnd/_numba.py)
+    floor = measure([sys.executable, "-c", "import jnd.kernel"])
     print(f"{'jndlab profile horse.ply --light independent --lights 64: peak memory':72s} {m['peak_mib']:7.1f} MiB "
           f"budget <= {PEAK_BUDGET_MIB} MiB {_verdict(m['peak_mib'], PEAK_BUDGET_MIB)}  (whole process {m['wall_s']:.2f} s, "
           f"CPU {m['cpu_s']:.2f} s; meshJND 95 MiB)")
+    print(f"    of which the floor before any mesh (python -c 'import jnd.kernel': numpy, numba started): "
+          f"{floor['peak_mib']:.1f} MiB")
     print(f"(load average now {_load()})")
 
 

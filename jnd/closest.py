@@ -33,8 +33,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from ._numba import numba
 
 #: Pieces per leaf of the hierarchy.
 LEAF_SIZE = 4

@@ -79,10 +79,10 @@ kept to compare with the paper; it is the search that can step over a crossing.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from . import perception
+from ._numba import numba
 
 FLAG_AT_BOUND = 1
 FLAG_JUMP = 2

@@ -30,9 +30,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from ._numba import numba
 from .mesh import Mesh
 from .topology import EdgeMap, edge_map, merge_vertices
 

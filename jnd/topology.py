@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import MeshError
 from .mesh import Mesh
 
 #: Rows per block where a computation over face pairs is done in blocks (bounded temporaries).
@@ -52,12 +53,12 @@ class Topology:
     faces : (m, 3) int64
         Non-degenerate faces, merged indices.
     face_normals : (m, 3) float64
-        Unit normals of ``faces`` (right-hand rule on the winding).
-    pairs : (p, 4) int64
-        Face pairs ``(e0, e1, a, b)``.
+        Unit normals of ``faces`` (right-hand rule on the winding; a property computed on first use).
+    pairs : (p, 4) int32
+        Face pairs ``(e0, e1, a, b)`` (merged vertex indices; int32 halves the largest per-pair arrays).
     vertex_normals : (nu, 3) float64
         Area-weighted vertex normals; ``(0, 0, 0)`` for a vertex with no non-degenerate face.
-    vertex_ptr, vertex_pair, vertex_role : int64 arrays
+    vertex_ptr (int64), vertex_pair (int32), vertex_role (int8: ``ROLE_E0``... ``ROLE_B``) : arrays
         CSR lists: the pairs affected by merged vertex ``v`` are
         ``vertex_pair[vertex_ptr[v]:vertex_ptr[v+1]]`` with the vertex's role in each.
     alpha_bar : (nu,) float64, radians
@@ -73,7 +74,6 @@ class Topology:
     positions: np.ndarray
     file_to_merged: np.ndarray
     faces: np.ndarray
-    face_normals: np.ndarray
     pairs: np.ndarray
     vertex_normals: np.ndarray
     vertex_ptr: np.ndarray
@@ -82,6 +82,16 @@ class Topology:
     alpha_bar: np.ndarray
     reference_neighbour: np.ndarray
     counts: dict = field(default_factory=dict)
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        """(m, 3) float64 unit normals of ``faces``, computed on first use and kept (the profile never
+        reads them, so the build does not keep its own: 2.2 MiB on horse.ply); the build's numbers."""
+        cached = self.__dict__.get("_face_normals")
+        if cached is None:
+            cached = face_normals(self.positions, self.faces)
+            self.__dict__["_face_normals"] = cached
+        return cached
 
     @property
     def n_vertices(self) -> int:
@@ -438,7 +448,11 @@ def merge_vertices(mesh: Mesh) -> VertexMerge:
     first = rep == np.arange(k)
     rank = np.cumsum(first) - 1
     inverse = rank[rep]
-    positions = np.ascontiguousarray(pts[first], dtype=np.float64)
+    if k == n_file and first.all():  # nothing merged or unreferenced: the mesh's own (read-only) array
+        positions = np.ascontiguousarray(verts, dtype=np.float64)
+    else:
+        positions = np.ascontiguousarray(pts[first], dtype=np.float64)
+    del pts
     file_to_merged = np.full(n_file, -1, dtype=np.int64)
     file_to_merged[ref_ids] = inverse
     result = VertexMerge(file_to_merged=file_to_merged, positions=positions, n_referenced=int(k))
@@ -502,7 +516,10 @@ def build_topology(mesh: Mesh) -> Topology:
     emap = cached if cached is not None and np.array_equal(degenerate, repeated) else edge_map(gfaces, nu)
     del cached, repeated, good
     pairing = _pairing(emap, gfaces, with_faces=False)
-    pairs = pairing.pairs
+    n_pairs = pairing.pairs.shape[0]
+    if 4 * n_pairs >= 2**31:  # 536 million pairs: far beyond the memory limit (jnd.profiler.MEMORY_LIMIT_BYTES)
+        raise MeshError(f"{mesh.source}: {n_pairs} face pairs; at most {2**31 // 4 - 1} can be indexed")
+    pairs = pairing.pairs.astype(np.int32)  # vertex indices < nu < 2**31
 
     # Lowest-index neighbour of each vertex, from the edges (lo, hi) sorted by lo then hi: a vertex's
     # lowest higher neighbour is the hi of its first edge as lo; lower neighbours come through minimum.at.
@@ -517,17 +534,21 @@ def build_topology(mesh: Mesh) -> Topology:
     del emap
 
     # Vertex -> pairs incidence (each pair affects its four vertices), role-major within a vertex.
-    n_pairs = pairs.shape[0]
-    inc_vertex = pairs.T.ravel()  # role-major: all e0, then e1, a, b (a copy, sorted in place below)
+    inc_vertex = pairing.pairs.T.ravel()  # role-major: all e0, then e1, a, b (a copy, sorted in place below)
+    pairing_counts = {key: getattr(pairing, key) for key in
+                      ("boundary_edges", "nonmanifold_edges", "inconsistent_edges", "folded_pairs")}
+    del pairing
     vertex_ptr = np.zeros(nu + 1, dtype=np.int64)
     np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
-    vertex_pair = _sort_keys_in_place(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
+    incidence = _sort_keys_in_place(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
     del inc_vertex
     if n_pairs:
-        vertex_role = vertex_pair // n_pairs
-        np.remainder(vertex_pair, n_pairs, out=vertex_pair)  # = vertex_pair - role * n_pairs (non-negative)
+        vertex_role = (incidence // n_pairs).astype(np.int8)
+        np.remainder(incidence, n_pairs, out=incidence)  # = incidence - role * n_pairs (non-negative)
     else:
-        vertex_role = np.zeros(0, dtype=np.int64)
+        vertex_role = np.zeros(0, dtype=np.int8)
+    vertex_pair = incidence.astype(np.int32)  # < n_pairs < 2**29 (checked above)
+    del incidence
 
     # alpha_bar: pi/2 - the mean angle between a vertex's normal and its faces' normals.
     corner_v = gfaces.ravel()
@@ -536,6 +557,7 @@ def build_topology(mesh: Mesh) -> Topology:
         g, u = gfaces[s:s + _CHUNK], unit_face_normals[s:s + _CHUNK]
         for k in range(3):  # the corners face by face, as gfaces.ravel() lists them
             cosang[s:s + _CHUNK, k] = np.sum(vertex_normals[g[:, k]] * u, axis=1)
+    del unit_face_normals  # Topology.face_normals recomputes them if asked (the same numbers)
     cosang = cosang.ravel()
     np.clip(cosang, -1.0, 1.0, out=cosang)
     np.arccos(cosang, out=cosang)
@@ -549,17 +571,13 @@ def build_topology(mesh: Mesh) -> Topology:
         "unreferenced_vertices": int(n_file - merge.n_referenced),
         "merged_vertices": int(merge.n_referenced - nu),
         "degenerate_faces": int(degenerate.sum()),
-        "boundary_edges": pairing.boundary_edges,
-        "nonmanifold_edges": pairing.nonmanifold_edges,
-        "inconsistent_edges": pairing.inconsistent_edges,
-        "folded_pairs": pairing.folded_pairs,
+        **pairing_counts,
         "pairs": int(n_pairs),
     }
     topology = Topology(
         positions=positions,
         file_to_merged=file_to_merged,
         faces=np.ascontiguousarray(gfaces),
-        face_normals=unit_face_normals,
         pairs=pairs,
         vertex_normals=vertex_normals,
         vertex_ptr=vertex_ptr,

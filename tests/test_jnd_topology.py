@@ -18,13 +18,16 @@ SHARED = ["buste.off", "bimba.off", "rocker-arm.obj", "stanford-bunny.obj", "hor
           "cow.obj", "spot.obj", "igea.ply"]
 FIELDS = ["positions", "file_to_merged", "faces", "face_normals", "pairs", "vertex_normals", "vertex_ptr",
           "vertex_pair", "vertex_role", "alpha_bar", "reference_neighbour"]
+#: The index arrays stored narrower than the reference's int64 (the same values): about 10 MiB less
+#: on horse.ply's 145,449 pairs and 581,796 incidences (issue 16's 180 MiB peak).
+NARROW = {"pairs": np.int32, "vertex_pair": np.int32, "vertex_role": np.int8}
 
 
 def assert_same_topology(mesh: Mesh) -> None:
     new, ref = build_topology(mesh), old.build_topology(Mesh(mesh.vertices, mesh.faces, mesh.source))
     for name in FIELDS:
         a, b = getattr(new, name), getattr(ref, name)
-        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert a.dtype == NARROW.get(name, b.dtype) and a.shape == b.shape, (name, a.dtype)
         np.testing.assert_array_equal(a, b, err_msg=f"{mesh.source}: {name}")
     assert new.counts == ref.counts
     for x, y in zip(new.pair_normals(), ref.pair_normals()):

@@ -11,7 +11,7 @@ the opposite vertex), and nothing else (:mod:`jnd.topology`).
 
 from __future__ import annotations
 
-import numba
+from .._numba import numba
 
 from .queue import push
 from .state import compact_pool, corner, has_vertex, twin

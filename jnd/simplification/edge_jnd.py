@@ -26,10 +26,10 @@ bound of each edge is :func:`.cost.edge_search_bound`.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from .. import kernel
+from .._numba import numba
 from ..display import Camera, Display
 from ..lighting import MIN_ALPHA_BAR, IndependentLights, resolve_light
 from ..perception import PerceptualModel

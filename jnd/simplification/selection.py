@@ -24,9 +24,9 @@ turns fold it over: we saw it happen on bimba.off.)
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from .._numba import numba
 from .apply import collapse, influence, requeue_edges
 from .queue import pop, push
 from .state import has_vertex, twin
