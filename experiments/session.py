@@ -337,12 +337,14 @@ def simulate_panel(
     if n == 1:
         return _panel_worker(jobs[0])
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
     # "spawn": a forked child would inherit the parent's EGL/GL state, which Mesa does not support.
     # (A spawned worker imports the parent's __main__ module: run from a script or module, not stdin.)
-    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
-        parts = list(pool.map(_panel_worker, jobs))
+    # A Pool rather than a ProcessPoolExecutor: leaving the block on an error or an interrupt (Ctrl-C,
+    # or SIGTERM through the CLI) terminates the workers at once; the executor waited for each worker's
+    # whole share of the panel.  Every trial already logged stays logged, and a rerun resumes.
+    with multiprocessing.get_context("spawn").Pool(n) as pool:
+        parts = pool.map(_panel_worker, jobs, chunksize=1)
     # Back to participant order (chunk k holds participants k, k + n, ...).
     by_participant = {}
     for part in parts:

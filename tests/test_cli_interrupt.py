@@ -1,0 +1,77 @@
+"""Stopping a long command: ``kill`` (SIGTERM) or Ctrl-C on ``jndlab demo`` stops its worker processes too.
+
+The demo simulates its panel in 2 spawned worker processes.  Before, SIGTERM killed the parent alone
+and each worker went on with its whole share of the panel (minutes) with nobody to collect it.  Here
+the real command runs in its own process group; once its workers have started logging trials, the
+parent gets SIGTERM: it must exit 143 with one line, no process of the group may survive it, and
+every trial file already written must still be there.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _group(pgid: int) -> list[int]:
+    """Live (not zombie) processes of process group ``pgid``, read from /proc."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, pgrp, ...
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(d.name))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")])
+def test_stopping_the_demo_stops_its_workers(tmp_path, sig, code, word):
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "demo", "-o", str(out)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        logged = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            logged = [p for p in out.rglob("*_beh.tsv") if p.stat().st_size > 0]
+            if logged:  # the workers are logging trials
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None and logged, "the demo's workers never started logging"
+        time.sleep(1.0)  # the workers are inside their sessions
+        sizes = {p: p.stat().st_size for p in out.rglob("*_beh.tsv")}
+        os.kill(proc.pid, sig)  # the parent only, as `kill PID` does (Ctrl-C would signal the group)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == code, err
+        assert err.strip().splitlines()[-1] == f"jndlab demo: {word}", err
+        left = _group(proc.pid)
+        for _ in range(50):  # terminate() has been sent; give the kernel a moment to reap them
+            if not left:
+                break
+            time.sleep(0.1)
+            left = _group(proc.pid)
+        assert left == [], f"worker processes still running after the demo stopped: {left}"
+        for tsv, size in sizes.items():  # nothing already written is lost
+            assert tsv.exists() and tsv.stat().st_size >= size, tsv
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
