@@ -9,6 +9,7 @@ every trial file already written must still be there.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -17,6 +18,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from analysis.log_format import METADATA_KEY
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,3 +78,36 @@ def test_stopping_the_demo_stops_its_workers(tmp_path, sig, code, word):
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+@pytest.mark.slow
+def test_sigterm_leaves_a_running_session_aborted_and_resumable(tmp_path):
+    """SIGTERM during ``jndlab run`` unwinds like Ctrl-C: the sidecar says aborted (an ``interrupted``
+    event with the trials logged), not an error, and rerunning the command resumes from the log."""
+    data = tmp_path / "data"
+    cmd = [sys.executable, "-m", "experiments.cli", "run", str(REPO / "protocols" / "csf.toml"), "--participant", "t01",
+           "--session", "1", "--data-dir", str(data), "--observer", "simulated", "--seed", "3", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        tsv = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            tsv = [p for p in data.rglob("*_beh.tsv") if p.read_bytes().count(b"\n") > 5]
+            if tsv:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None and tsv, "the session never logged 5 trials"
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143 and err.strip().splitlines()[-1] == "jndlab run: terminated", err
+    meta = json.loads(next(data.rglob("*_beh.json")).read_text())[METADATA_KEY]
+    n_rows = tsv[0].read_bytes().count(b"\n") - 1
+    assert meta["state"] == "aborted" and meta["history"][-1]["event"] == "interrupted", meta["history"][-1]
+    assert meta["history"][-1]["trials_logged"] == meta["n_trials_logged"] == n_rows  # every logged trial counted
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    meta = json.loads(next(data.rglob("*_beh.json")).read_text())[METADATA_KEY]
+    assert meta["state"] == "completed" and any(e["event"] == "resume" for e in meta["history"])

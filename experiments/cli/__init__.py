@@ -70,8 +70,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C (worker processes stopped)."""
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that it unwinds as Ctrl-C does: a running session is left
+    aborted and resumable, worker processes are stopped."""
 
 
 def _raise_terminated(signum, frame):
@@ -87,12 +88,12 @@ def main(argv: list[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print(f"jndlab {args.command}: interrupted", file=sys.stderr)
-        return 130
     except _Terminated:
         print(f"jndlab {args.command}: terminated", file=sys.stderr)
         return 143
+    except KeyboardInterrupt:
+        print(f"jndlab {args.command}: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # output piped into `head` and the like
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
