@@ -26,3 +26,19 @@ def measure(cmd: list) -> dict:
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(map(str, cmd))} failed: {r['err']}")
     return r
+
+
+#: Source of ``peak_mib()`` for a benchmark's child script (``python -c``): the child's own peak
+#: resident memory, VmHWM of /proc/self/status, which exec resets.  ``ru_maxrss`` of RUSAGE_SELF is
+#: not the child's own: Linux carries across exec the high-water mark of the memory the child was
+#: forked with, so every child of benchmarks/run.py reported at least run.py's own size (829 MiB for
+#: each simplification case after the other benchmarks had run).  (``measure`` is not affected: its
+#: command is forked from a fresh, small interpreter.)
+PEAK_MIB_SOURCE = """
+def peak_mib():
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+"""
+

@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _process import measure  # benchmarks/_process.py (this folder is on sys.path)
+from _process import PEAK_MIB_SOURCE, measure  # benchmarks/_process.py (this folder is on sys.path)
 
 MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 BIN = Path(sys.executable).parent
@@ -39,7 +39,7 @@ CASES = [
 #: Peak resident memory of the whole ``jndlab profile`` process, horse.ply, 64 lights (issue 16).
 PEAK_BUDGET_MIB = 180
 
-CHILD = r"""
+CHILD = PEAK_MIB_SOURCE + r"""
 import gc, json, resource, sys, time
 W, C = time.perf_counter, time.process_time
 t0 = W()
@@ -58,7 +58,7 @@ res = prof.thresholds(light=sys.argv[2], n_lights=int(sys.argv[3]))
 t3, c3 = W(), C()
 print(json.dumps({
     "compile_s": compile_s, "setup_s": t2 - t1, "search_s": t3 - t2, "search_cpu_s": c3 - c2, "total_s": t3 - t1,
-    "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    "peak_mib": peak_mib(),
     "vertices": int(res.jnd.size), "median": float(np.nanmedian(res.jnd)),
     "at_bound": res.n_at_bound, "jumps": res.n_jumps,
     "evals": float(res.evaluations.mean()), "threads": __import__("numba").get_num_threads(),

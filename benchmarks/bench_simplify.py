@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _process import PEAK_MIB_SOURCE  # benchmarks/_process.py (this folder is on sys.path)
+
 MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 MIB_BUDGET = 2048
 
@@ -34,7 +36,7 @@ CASES = [
     ("horse.ply", "horse", None),
 ]
 
-CHILD = r"""
+CHILD = PEAK_MIB_SOURCE + r"""
 import json, os, resource, sys, time
 import numpy as np
 from jnd.mesh import Mesh, load_mesh
@@ -63,7 +65,7 @@ t, c = time.perf_counter(), cpu()
 r = simplify(mesh)
 seconds, cpu_s = time.perf_counter() - t, cpu() - c
 out = {"vertices_before": r.vertices_before, "vertices_after": r.vertices_after, "seconds": seconds, "cpu_s": cpu_s,
-       "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "reduction": r.reduction,
+       "peak_mib": peak_mib(), "reduction": r.reduction,
        "stopped": r.stopped, "jnd_queries": r.jnd_queries, "collapses": r.collapses,
        "valid_manifold": manifold_report(r.mesh)["valid_manifold"],
        "threads": __import__("numba").get_num_threads(), "load": os.getloadavg()[0]}
