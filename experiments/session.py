@@ -382,10 +382,10 @@ def _in_processes(target, jobs: list) -> list:
         for job in jobs:
             receive, send = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_process_main, args=(target, job, send), daemon=True)
+            procs.append(proc)  # before start(): an interrupt inside it still reaches the cleanup below
+            conns.append(receive)
             proc.start()
             send.close()  # the child holds the only writing end: a dead child reads as EOF
-            procs.append(proc)
-            conns.append(receive)
         results: list = [None] * len(jobs)
         pending = set(range(len(jobs)))
         while pending:
@@ -405,10 +405,11 @@ def _in_processes(target, jobs: list) -> list:
                 pending.discard(k)
         return results
     finally:
-        for proc in procs:
+        started = [proc for proc in procs if proc.pid is not None]
+        for proc in started:
             if proc.is_alive():
                 proc.terminate()
-        for proc in procs:
+        for proc in started:
             proc.join()
         for conn in conns:
             conn.close()
