@@ -345,6 +345,10 @@ def simulate_panel(
     return [r for p in participants for r in by_participant.get(p, [])]
 
 
+#: Seconds an interrupted worker gets to record its session as aborted before it is terminated.
+WORKER_GRACE_S = 5.0
+
+
 def _process_main(target, job, conn) -> None:
     """A worker process of :func:`_in_processes`: ``(True, result)`` or ``(False, exception)`` to the parent."""
     try:
@@ -362,9 +366,10 @@ def _in_processes(target, jobs: list) -> list:
     """``[target(job) for job in jobs]``, each job in its own spawned process; results in job order.
 
     Leaving, by a worker's error (raised here) or an interrupt of the parent (Ctrl-C, or SIGTERM
-    through the CLI), terminates every worker still running and waits for it, so that nothing
-    outlives the command, and a worker that dies without a result (killed, out of memory) is an error,
-    not a wait.  Plain processes and one pipe each rather than a pool: ``ProcessPoolExecutor`` lets
+    through the CLI), interrupts every worker still running (SIGINT: its session is recorded as
+    aborted, resumable), terminates any still running ``WORKER_GRACE_S`` later, and waits for each, so
+    that nothing outlives the command; a worker that dies without a result (killed, out of memory)
+    is an error, not a wait.  Plain processes and one pipe each rather than a pool: ``ProcessPoolExecutor`` lets
     a running worker finish its whole share; ``multiprocessing.Pool`` replaces a killed worker and
     waits for ever for the task it lost, and its ``terminate`` (handler threads, sentinels, a lock
     shared with the workers) is where an interrupted demo once hung for more than 60 s in CI (the
@@ -374,10 +379,13 @@ def _in_processes(target, jobs: list) -> list:
     spawned worker imports the parent's ``__main__`` module: run from a script or module, not stdin).
     """
     import multiprocessing
+    import os
+    import signal
     from multiprocessing.connection import wait
 
     ctx = multiprocessing.get_context("spawn")
     procs, conns = [], []
+    done = False
     try:
         for job in jobs:
             receive, send = ctx.Pipe(duplex=False)
@@ -403,12 +411,25 @@ def _in_processes(target, jobs: list) -> list:
                     raise value
                 results[k] = value
                 pending.discard(k)
+        done = True
         return results
     finally:
         started = [proc for proc in procs if proc.pid is not None]
-        for proc in started:
-            if proc.is_alive():
-                proc.terminate()
+        if not done:
+            # Interrupt the workers still running as Ctrl-C does (their sessions are left aborted with an
+            # "interrupted" event, resumable); terminate any that has not stopped after WORKER_GRACE_S.
+            alive = [proc for proc in started if proc.is_alive()]
+            for proc in alive:
+                try:
+                    os.kill(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + WORKER_GRACE_S
+            for proc in alive:
+                proc.join(max(0.0, deadline - time.monotonic()))
+            for proc in started:
+                if proc.is_alive():
+                    proc.terminate()
         for proc in started:
             proc.join()
         for conn in conns:

@@ -3,8 +3,10 @@
 The demo simulates its panel in 2 spawned worker processes.  Before, SIGTERM killed the parent alone
 and each worker went on with its whole share of the panel (minutes) with nobody to collect it.  Here
 the real command runs in its own process group; once its workers have started logging trials, the
-parent gets SIGTERM: it must exit 143 with one line, no process of the group may survive it, and
-every trial file already written must still be there.
+parent (``kill PID``) or the whole group (Ctrl-C in a terminal) gets the signal: the parent must exit
+143 or 130 with one line, no process of the group may survive it, every trial file already written
+must still be there, and every session the workers had started must be recorded as aborted (an
+``interrupted`` event, resumable), not left ``running``.
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ def _group(pgid: int) -> list[int]:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
-@pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")])
-def test_stopping_the_demo_stops_its_workers(tmp_path, sig, code, word):
+@pytest.mark.parametrize("sig, group, code, word", [(signal.SIGTERM, False, 143, "terminated"),
+                                                   (signal.SIGINT, False, 130, "interrupted"),
+                                                   (signal.SIGINT, True, 130, "interrupted")])
+def test_stopping_the_demo_stops_its_workers(tmp_path, sig, group, code, word):
     out = tmp_path / "demo"
     proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "demo", "-o", str(out)], cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -58,7 +62,10 @@ def test_stopping_the_demo_stops_its_workers(tmp_path, sig, code, word):
         assert proc.poll() is None and logged, "the demo's workers never started logging"
         time.sleep(1.0)  # the workers are inside their sessions
         sizes = {p: p.stat().st_size for p in out.rglob("*_beh.tsv")}
-        os.kill(proc.pid, sig)  # the parent only, as `kill PID` does (Ctrl-C would signal the group)
+        if group:
+            os.killpg(proc.pid, sig)  # the whole group, as Ctrl-C in a terminal does
+        else:
+            os.kill(proc.pid, sig)  # the parent only, as `kill PID` does
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == code, err
         assert err.strip().splitlines()[-1] == f"jndlab demo: {word}", err
@@ -71,6 +78,13 @@ def test_stopping_the_demo_stops_its_workers(tmp_path, sig, code, word):
         assert left == [], f"worker processes still running after the demo stopped: {left}"
         for tsv, size in sizes.items():  # nothing already written is lost
             assert tsv.exists() and tsv.stat().st_size >= size, tsv
+        states = {}
+        for sidecar in out.rglob("*_beh.json"):
+            meta = json.loads(sidecar.read_text())[METADATA_KEY]
+            states[sidecar.name] = meta["state"]
+            if meta["state"] == "aborted":
+                assert meta["history"][-1]["event"] == "interrupted", meta["history"][-1]
+        assert states and "running" not in states.values(), states
     finally:
         if proc.poll() is None:
             proc.kill()
