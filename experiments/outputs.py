@@ -1,4 +1,4 @@
-"""Writing result files: meshes with per-vertex values (PLY, through plyfile), arrays (.npy, .csv) and text.
+"""Writing result files: meshes with per-vertex values (binary PLY), arrays (.npy, .csv) and text.
 
 Every writer refuses to replace an existing file unless ``overwrite=True`` and writes atomically
 (through a temporary file in the same folder, renamed into place), so a crash never leaves half a
@@ -73,19 +73,21 @@ def atomic_write_text(path, text: str, *, overwrite: bool = False) -> Path:
 QUALITY = "quality"
 
 
+#: PLY names of the numpy types ply_with_values writes.
+_PLY_TYPE_NAMES = {"<f8": "double", "<f4": "float", "<i4": "int"}
+
+
 def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: str | None = None) -> bytes:
-    """A binary little-endian PLY of ``mesh`` with extra per-vertex properties, written by ``plyfile``.
+    """A binary little-endian PLY of ``mesh`` with extra per-vertex properties.
 
     Coordinates are stored as ``double`` (no precision lost on large models); float arrays as
     ``float`` and integer arrays as ``int``.  With ``quality_from`` (e.g. ``"jnd"``) that array is
     also written as the ``quality`` property, the per-vertex scalar MeshLab reads (its importer
     ignores any other property name).  trimesh and ParaView read every property.  (trimesh's own
-    exporter stores coordinates as ``float`` only, hence plyfile.)
+    exporter stores coordinates as ``float`` only.)  The bytes are those ``plyfile`` writes for the
+    same element descriptions (``tests/test_outputs_ply.py``), built from two numpy records instead:
+    plyfile writes list properties row by row, 1.3 s for horse.ply's 96,966 faces.
     """
-    import io
-
-    from plyfile import PlyData, PlyElement
-
     n = mesh.n_vertices
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
     arrays = {}
@@ -107,15 +109,13 @@ def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: 
     vert["x"], vert["y"], vert["z"] = mesh.vertices[:, 0], mesh.vertices[:, 1], mesh.vertices[:, 2]
     for name, arr in arrays.items():
         vert[name] = arr
-    face = np.empty(mesh.n_faces, dtype=[("vertex_indices", "<i4", (3,))])
+    face = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("vertex_indices", "<i4", (3,))])  # packed: 13 bytes
+    face["n"] = 3
     face["vertex_indices"] = mesh.faces
-    ply = PlyData([PlyElement.describe(vert, "vertex"),
-                   PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"},
-                                       val_types={"vertex_indices": "i4"})],
-                  text=False, byte_order="<", comments=["written by jndlab"])
-    buf = io.BytesIO()
-    ply.write(buf)
-    return buf.getvalue()
+    header = ["ply", "format binary_little_endian 1.0", "comment written by jndlab", f"element vertex {n}"]
+    header += [f"property {_PLY_TYPE_NAMES[dt]} {name}" for name, dt in fields]
+    header += [f"element face {mesh.n_faces}", "property list uchar int vertex_indices", "end_header"]
+    return ("\n".join(header) + "\n").encode("ascii") + vert.tobytes() + face.tobytes()
 
 
 def write_values(path, mesh: Mesh, values: dict[str, np.ndarray], *, overwrite: bool = False,

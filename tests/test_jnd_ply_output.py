@@ -57,6 +57,40 @@ def test_trimesh_and_plyfile_read_every_property(buste_profile):
     np.testing.assert_array_equal(t.vertices, np.stack([ply["vertex"][k] for k in "xyz"], axis=1))
 
 
+def _plyfile_bytes(mesh, vert_fields: dict) -> bytes:
+    """The PLY that plyfile writes for the same vertex and face elements (the previous writer of jndlab)."""
+    import io
+
+    from plyfile import PlyData, PlyElement
+
+    vert = np.empty(mesh.n_vertices, dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+                    + [(k, v.dtype.str) for k, v in vert_fields.items()])
+    for k, c in zip("xyz", mesh.vertices.T):
+        vert[k] = c
+    for k, v in vert_fields.items():
+        vert[k] = v
+    face = np.empty(mesh.n_faces, dtype=[("vertex_indices", "<i4", (3,))])
+    face["vertex_indices"] = mesh.faces
+    ply = PlyData([PlyElement.describe(vert, "vertex"),
+                   PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"},
+                                       val_types={"vertex_indices": "i4"})],
+                  text=False, byte_order="<", comments=["written by jndlab"])
+    buf = io.BytesIO()
+    ply.write(buf)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("name", ["bimba.off", "horse.ply"])
+def test_ply_bytes_equal_plyfiles(mesh_path, rng, name):
+    mesh = load_mesh(mesh_path(name))
+    jnd = rng.random(mesh.n_vertices) * 1e-3
+    flags = rng.integers(0, 64, mesh.n_vertices)
+    ours = ply_with_values(mesh, {"jnd": jnd, "jnd_flags": flags}, quality_from="jnd")
+    ref = _plyfile_bytes(mesh, {"jnd": jnd.astype("<f4"), "jnd_flags": flags.astype("<i4"),
+                                "quality": jnd.astype("<f4")})
+    assert ours == ref
+    assert ply_with_values(mesh, {}) == _plyfile_bytes(mesh, {})  # coordinates and faces alone
+
 def test_written_ply_round_trips_exactly(tmp_path, rng):
     # Large coordinates keep every bit (double), faces keep their winding, NaN stays NaN.
     v = rng.normal(size=(50, 3)) * 1e7 + 1e9
