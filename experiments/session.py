@@ -366,10 +366,11 @@ def _in_processes(target, jobs: list) -> list:
     """``[target(job) for job in jobs]``, each job in its own spawned process; results in job order.
 
     Leaving, by a worker's error (raised here) or an interrupt of the parent (Ctrl-C, or SIGTERM
-    through the CLI), interrupts every worker still running (SIGINT: its session is recorded as
-    aborted, resumable), terminates any still running ``WORKER_GRACE_S`` later, and waits for each, so
-    that nothing outlives the command; a worker that dies without a result (killed, out of memory)
-    is an error, not a wait.  Plain processes and one pipe each rather than a pool: ``ProcessPoolExecutor`` lets
+    through the CLI), interrupts every worker still running (SIGINT, so that its session can record
+    the interruption; a fresh-clone CI run still found them ``running``, which resumes too),
+    terminates any still running ``WORKER_GRACE_S`` later, and waits for each, so that nothing
+    outlives the command; a worker that dies without a result (killed, out of memory) is an error,
+    not a wait.  Plain processes and one pipe each rather than a pool: ``ProcessPoolExecutor`` lets
     a running worker finish its whole share; ``multiprocessing.Pool`` replaces a killed worker and
     waits for ever for the task it lost, and its ``terminate`` (handler threads, sentinels, a lock
     shared with the workers) is where an interrupted demo once hung for more than 60 s in CI (the
@@ -416,8 +417,8 @@ def _in_processes(target, jobs: list) -> list:
     finally:
         started = [proc for proc in procs if proc.pid is not None]
         if not done:
-            # Interrupt the workers still running as Ctrl-C does (their sessions are left aborted with an
-            # "interrupted" event, resumable); terminate any that has not stopped after WORKER_GRACE_S.
+            # Interrupt the workers still running as Ctrl-C does (so that their sessions can record it;
+            # both ends resume); terminate any that has not stopped after WORKER_GRACE_S.
             alive = [proc for proc in started if proc.is_alive()]
             for proc in alive:
                 try:
