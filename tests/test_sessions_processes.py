@@ -1,4 +1,4 @@
-"""experiments.session._in_processes, the worker processes of a simulated panel: results in job order,
+"""experiments.workers.run_in_processes, the worker processes of a simulated panel: results in job order,
 a worker's error raised in the caller, and a worker that dies without a result an error, not a wait
 (``multiprocessing.Pool`` replaces such a worker and waits for ever for the task it lost)."""
 
@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from experiments.session import _in_processes
+from experiments.workers import run_in_processes
 
 
 def _square(x):
@@ -28,14 +28,14 @@ def _die_first(x):
 
 
 def test_results_come_back_in_job_order():
-    assert _in_processes(_square, [3, 1, 2]) == [9, 1, 4]
+    assert run_in_processes(_square, [3, 1, 2]) == [9, 1, 4]
 
 
 def test_a_worker_error_is_raised_in_the_caller():
     with pytest.raises(ValueError, match="job 2 failed"):
-        _in_processes(_fail, [2])
+        run_in_processes(_fail, [2])
 
 
 def test_a_worker_that_dies_is_an_error_not_a_wait():
     with pytest.raises(RuntimeError, match=r"simulation worker 1 of 2 stopped without a result \(exit code 3\)"):
-        _in_processes(_die_first, [0, 1])
+        run_in_processes(_die_first, [0, 1])
