@@ -85,7 +85,7 @@ def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: 
     also written as the ``quality`` property, the per-vertex scalar MeshLab reads (its importer
     ignores any other property name).  trimesh and ParaView read every property.  (trimesh's own
     exporter stores coordinates as ``float`` only.)  The bytes are those ``plyfile`` writes for the
-    same element descriptions (``tests/test_outputs_ply.py``), built from two numpy records instead:
+    same element descriptions (``tests/test_jnd_ply_output.py``), built from two numpy records instead:
     plyfile writes list properties row by row, 1.3 s for horse.ply's 96,966 faces.
     """
     n = mesh.n_vertices
