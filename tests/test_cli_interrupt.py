@@ -26,6 +26,14 @@ from analysis.log_format import METADATA_KEY
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _as_in_a_terminal() -> None:
+    """Run in the child before exec: SIGINT back to its default.  A process started with SIGINT ignored
+    (a background job of a non-interactive shell, as `nohup ... &` CI runs are) passes that on, and
+    Python then keeps it ignored: the demo would never see the signal this test sends (what hung the
+    SIGINT cases in fresh-clone CI runs, reproduced by running this file with SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _group(pgid: int) -> list[int]:
     """Live (not zombie) processes of process group ``pgid``, read from /proc."""
     out = []
@@ -50,7 +58,8 @@ def _group(pgid: int) -> list[int]:
 def test_stopping_the_demo_stops_its_workers(tmp_path, sig, group, code, word):
     out = tmp_path / "demo"
     proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "demo", "-o", str(out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_as_in_a_terminal)
     try:
         deadline = time.monotonic() + 300
         logged = []
