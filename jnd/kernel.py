@@ -105,6 +105,13 @@ JUMP_ABS = 1e-14
 #: Proved steps shorter than this (relative) twice in a row: the bound cannot close the gap (a face
 #: swinging round as it passes through a degenerate position, a jump): stop there, flagged as a jump.
 STALL_REL = 1e-7
+#: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound.
+REFINE_FRACTION = 0.8
+#: The sweep's first step: this fraction of the mean length of the edges at the vertex (the JND is
+#: 0.4-3 % of it on buste.off and horse.ply, light-independent), at most half the search bound;
+#: ``FIRST_STEP_OF_UPPER`` of the bound for a vertex without an incident edge in its pairs.
+FIRST_STEP_OF_EDGE = 0.007
+FIRST_STEP_OF_UPPER = 5e-4
 
 # modes of _pairs_step
 _VALUE = 0  # visibility at d1 only
@@ -542,7 +549,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             kb2 = 0.0
             for l in range(nl):
                 xb = w_xb[l]
-                if xb >= 0.8 * x_cert and c0[j, l] >= 0.0:  # (0.8: a bound the step control can use)
+                if xb >= REFINE_FRACTION * x_cert and c0[j, l] >= 0.0:  # (a bound the step control can use)
                     cj = c0[j, l]
                     dcb = w_dcb[l]
                     if r < 2 and step > 0.0:
@@ -609,17 +616,39 @@ def _interpolate(t_lo, x_lo, t_hi, x_hi, x_aim):
 
 
 @numba.njit(cache=True)
+def _first_step(qs, m, upper):
+    """The sweep's first displacement: :data:`FIRST_STEP_OF_EDGE` of the mean length of the query's
+    incident edges (its pairs' shared edges through the vertex), at most half of ``upper``."""
+    quad, role = qs[0], qs[1]
+    e_sum = 0.0
+    e_n = 0
+    for j in range(m):
+        if role[j] < 2:
+            e_sum += np.sqrt((quad[j, 1, 0] - quad[j, 0, 0]) ** 2 + (quad[j, 1, 1] - quad[j, 0, 1]) ** 2
+                             + (quad[j, 1, 2] - quad[j, 0, 2]) ** 2)
+            e_n += 1
+    if e_n > 0 and e_sum > 0.0:
+        return min(FIRST_STEP_OF_EDGE * e_sum / e_n, 0.5 * upper)
+    return FIRST_STEP_OF_UPPER * upper
+
+
+@numba.njit(cache=True)
 def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, precision, upper, max_evals):
     """The proved first crossing of one query; returns ``(d, visibility at d, flags, evaluations)``.
 
-    Step control: the next displacement is predicted (log-log interpolation towards a goal ratio
-    between the last proved point and the nearest point evaluated above it, or a power-law
-    extrapolation) for a goal the bound can prove: over a step the bound exceeds the visibility's own
-    rise by a factor ``kappa`` measured on the last proved step, so the goal is
-    ``x_c + 0.85 (x_t - x_c) / kappa``, capped in the lower part of the band.  The step is also limited
-    by a length ``h`` that doubles after a proved step and shrinks after a failed one (by the
-    fraction of the step the bound could have proved were it linear in it, within [0.05, 0.5]), so
-    that a region the bound cannot prove in one step is crossed in steps that grow again behind it.
+    Step control: the first displacement is :func:`_first_step` (scaled by the vertex's edges); the
+    next is predicted (log-log interpolation towards a goal ratio between the last proved point and
+    the nearest point evaluated above it, or a power-law extrapolation, growing by at least 0.1 %, and
+    4x on a plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own
+    rise by a factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to
+    which an unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped
+    in the lower part of the band.  The step is also limited by a length ``h`` that doubles after a
+    proved step and shrinks after a failed one (by the fraction of the step the bound could have
+    proved were it linear in it, within [0.05, 0.9]), so that a region the bound cannot prove in one
+    step is crossed in steps that grow again behind it.  (These constants were tuned on buste.off with
+    256 lights and horse.ply with 64 lights and one front light: 6.67, 6.66 and 3.76 evaluations per
+    vertex before, 5.03, 4.89 and 3.25 after; the proof, and so the first-crossing property, does not
+    depend on them.)
     """
     beta = model[7]
     x_t = _ratio_at(th, beta)
@@ -640,7 +669,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     stalls = 0
     flags = 0
     n_evals = 0
-    t_try = upper * 1e-3
+    t_try = _first_step(qs, m, upper)
     found = False
     while n_evals < max_evals:
         t1 = min(t_try, upper)
@@ -648,8 +677,11 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
         n_evals += 1
         if not fail:  # proved: no displacement in [t_c, t1] is visible
             rise = max(x1, x_c) - x_c
-            if rise > 1e-3 * (x_t - x_c):  # (on a plateau the ratio says nothing)
+            if rise > 1e-3 * (x_t - x_c) and bmax >= REFINE_FRACTION * x_cert:
+                # (on a plateau the ratio says nothing; below REFINE_FRACTION the bound was not refined)
                 kappa = min(max((bmax - x_c) / rise, 1.0), 1e6)
+            elif kappa > 1.2:
+                kappa = max(0.5 * kappa, 1.2)  # not measured: relax towards the prior
             if x1 < x_c * (1.0 - 1e-9):
                 flags |= FLAG_NON_MONOTONE
             stalls = stalls + 1 if t1 - t_c <= STALL_REL * t1 else 0
@@ -674,11 +706,11 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             t_n, x_n = t1, x1
             frac = 0.5
             if bmax > x_c:
-                frac = min(max(0.9 * (x_t - x_c) / (bmax - x_c), 0.05), 0.5)
+                frac = min(max(0.9 * (x_t - x_c) / (bmax - x_c), 0.05), 0.9)
             h = (t1 - t_c) * frac
             if h <= max(JUMP_REL * t_c, JUMP_ABS * upper):
                 return t_c, _probability(x_c, beta), flags | FLAG_JUMP, n_evals
-        goal = min(x_low, x_c + 0.85 * (x_t - x_c) / kappa)
+        goal = min(x_low, x_c + 0.95 * (x_t - x_c) / kappa)
         if t_n > 0.0 and x_n >= goal:
             t_try = _interpolate(t_c, x_c, t_n, x_n, goal)
         elif t_hi > 0.0:
@@ -694,9 +726,9 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             if xb > 0.0:
                 gamma = 1.0
                 if ta > 0.0 and xa > 0.0 and xb > xa:
-                    gamma = min(max(np.log(xb / xa) / np.log(tb / ta), 0.5), 3.0)
-                t_try = tb * max((goal / xb) ** (1.0 / gamma), 1.05)
-                if ta > 0.0 and xb <= xa:
+                    gamma = np.log(xb / xa) / np.log(tb / ta)
+                t_try = tb * max((goal / xb) ** (1.0 / min(max(gamma, 0.5), 3.0)), 1.001)
+                if ta > 0.0 and (xb <= xa or gamma < 0.1):
                     t_try = max(t_try, 4.0 * tb)  # a plateau: do not stall
             else:
                 t_try = tb * 100.0
