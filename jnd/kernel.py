@@ -107,10 +107,20 @@ JUMP_ABS = 1e-14
 STALL_REL = 1e-7
 #: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound.
 REFINE_FRACTION = 0.8
-#: The sweep's first step: this fraction of the mean length of the edges at the vertex (the JND is
-#: 0.4-3 % of it on buste.off and horse.ply, light-independent), at most half the search bound;
-#: ``FIRST_STEP_OF_UPPER`` of the bound for a vertex without an incident edge in its pairs.
+#: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_EDGE + FIRST_STEP_TANGENT * tau`` of
+#: the mean length of the edges at the vertex, ``tau`` the direction's component tangent to the
+#: vertex's faces, at most half the search bound; ``FIRST_STEP_OF_UPPER`` of the bound for a vertex
+#: without an incident edge in its pairs.  Measured: along the normal the JND is 0.4-3 % of the mean
+#: edge (5th-95th percentiles, buste.off and horse.ply, light-independent); along an edge it is 11 %
+#: (buste.off subdivided once) to 24 % (horse.ply) of the edge's length (medians; 5th percentiles
+#: 0.5 % and 6 %).  Evaluations per edge JND of the subdivided buste.off's simplification, exact and
+#: first-order: 6.47 / 6.57 with ``FIRST_STEP_TANGENT = 0``, 4.67 / 4.15 with 0.093.  It stays 0 for
+#: now: with 0.093 the simplification of the subdivided buste.off, in its changed collapse order,
+#: leaves one sliver standing almost perpendicular to the surface (vertices 25176, 4804, 25177 of
+#: the subdivided mesh; the same sliver, cos -0.008, appeared with another order change), which
+#: ``tests/test_apps_simplification.py`` rejects; the collapse checks must exclude it first.
 FIRST_STEP_OF_EDGE = 0.007
+FIRST_STEP_TANGENT = 0.0
 FIRST_STEP_OF_UPPER = 5e-4
 
 # modes of _pairs_step
@@ -616,30 +626,48 @@ def _interpolate(t_lo, x_lo, t_hi, x_hi, x_aim):
 
 
 @numba.njit(cache=True)
-def _first_step(qs, m, upper):
-    """The sweep's first displacement: :data:`FIRST_STEP_OF_EDGE` of the mean length of the query's
-    incident edges (its pairs' shared edges through the vertex), at most half of ``upper``."""
-    quad, role = qs[0], qs[1]
+def _first_step(qs, m, upper, dirs):
+    """The sweep's first displacement (see :data:`FIRST_STEP_OF_EDGE`), from the query's state at
+    ``d = 0`` (:func:`_prepare`): its incident edges are its pairs' shared edges through the vertex,
+    and their faces' summed unit normals give the normal that the directions ``dirs`` (K, 3) are
+    measured from (the smallest step over the directions)."""
+    quad, role, na, nb = qs[0], qs[1], qs[10], qs[11]
     e_sum = 0.0
     e_n = 0
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
     for j in range(m):
         if role[j] < 2:
             e_sum += np.sqrt((quad[j, 1, 0] - quad[j, 0, 0]) ** 2 + (quad[j, 1, 1] - quad[j, 0, 1]) ** 2
                              + (quad[j, 1, 2] - quad[j, 0, 2]) ** 2)
             e_n += 1
-    if e_n > 0 and e_sum > 0.0:
-        return min(FIRST_STEP_OF_EDGE * e_sum / e_n, 0.5 * upper)
-    return FIRST_STEP_OF_UPPER * upper
+            nx += na[0, 0, j, 0] + nb[0, 0, j, 0]
+            ny += na[0, 0, j, 1] + nb[0, 0, j, 1]
+            nz += na[0, 0, j, 2] + nb[0, 0, j, 2]
+    if not (e_n > 0 and e_sum > 0.0):
+        return FIRST_STEP_OF_UPPER * upper
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    tau = 1.0
+    if nn > 0.0:
+        for k in range(dirs.shape[0]):  # the smallest over the directions
+            c = (dirs[k, 0] * nx + dirs[k, 1] * ny + dirs[k, 2] * nz) / nn
+            tau = min(tau, np.sqrt(max(1.0 - c * c, 0.0)))
+    return min((FIRST_STEP_OF_EDGE + FIRST_STEP_TANGENT * tau) * e_sum / e_n, 0.5 * upper)
 
 
 @numba.njit(cache=True)
-def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, precision, upper, max_evals):
+def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, precision, upper, max_evals,
+                    check_upper, t_first):
     """The proved first crossing of one query; returns ``(d, visibility at d, flags, evaluations)``.
 
-    Step control: the first displacement is :func:`_first_step` (scaled by the vertex's edges); the
-    next is predicted (log-log interpolation towards a goal ratio between the last proved point and
-    the nearest point evaluated above it, or a power-law extrapolation, growing by at least 0.1 %, and
-    4x on a plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own
+    ``check_upper``: once found, evaluate the visibility at ``upper`` too (one more evaluation, for
+    :data:`FLAG_NON_MONOTONE`'s first case; it does not change ``d``).  ``t_first``: the first
+    displacement tried (:func:`_first_step` for a vertex's own JND).
+
+    Step control: the first displacement is ``t_first``; the next is predicted (log-log interpolation
+    towards a goal ratio between the last proved point and the nearest point evaluated above it, or a
+    power-law extrapolation, growing by at least 0.1 %, and 4x on a plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own
     rise by a factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to
     which an unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped
     in the lower part of the band.  The step is also limited by a length ``h`` that doubles after a
@@ -669,7 +697,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     stalls = 0
     flags = 0
     n_evals = 0
-    t_try = _first_step(qs, m, upper)
+    t_try = t_first
     found = False
     while n_evals < max_evals:
         t1 = min(t_try, upper)
@@ -740,7 +768,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     if not found:
         return t_c, _probability(x_c, beta), flags | FLAG_MAX_EVALS, n_evals
     # found: th - precision <= p(t_c) < th, and nothing below t_c reaches th
-    if t_c < upper:
+    if check_upper and t_c < upper:
         x_up, _, _ = _evaluate(_VALUE, cur, t_c, upper, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_cert)
         n_evals += 1
         if x_up < x_t:
@@ -869,7 +897,8 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
                                             precision, upper, max_evals)
             else:
                 d, p, flag, ne = _first_crossing(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max,
-                                                 th, precision, upper, max_evals)
+                                                 th, precision, upper, max_evals, True,
+                                                 _first_step(qs, m, upper, dirs[i]))
             out_d[i] = d
             out_p[i] = p
             out_flag[i] = flag

@@ -326,8 +326,10 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
                 d, p, flag, ne = kernel._bisection(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
                                                    precision, upper, max_evals)
             else:
+                # (no evaluation at the bound: it only sets FLAG_NON_MONOTONE, which costs do not use)
                 d, p, flag, ne = kernel._first_crossing(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
-                                                        precision, upper, max_evals)
+                                                        precision, upper, max_evals, False,
+                                                        kernel._first_step(qs, m, upper, dirs))
             out[r] = d
             flags[r] = flag
             evals[r] = ne
