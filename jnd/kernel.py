@@ -667,9 +667,10 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
 
     Step control: the first displacement is ``t_first``; the next is predicted (log-log interpolation
     towards a goal ratio between the last proved point and the nearest point evaluated above it, or a
-    power-law extrapolation, growing by at least 0.1 %, and 4x on a plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own
-    rise by a factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to
-    which an unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped
+    power-law extrapolation, growing by at least 0.1 %, and 4x on a plateau) for a goal the bound can
+    prove: over a step the bound exceeds the visibility's own rise by a factor ``kappa`` measured on
+    the last proved step whose bound was refined (prior 1.2, to which an unmeasured ``kappa``
+    relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped
     in the lower part of the band.  The step is also limited by a length ``h`` that doubles after a
     proved step and shrinks after a failed one (by the fraction of the step the bound could have
     proved were it linear in it, within [0.05, 0.9]), so that a region the bound cannot prove in one
