@@ -138,11 +138,18 @@ class SimulatedObserver:
 
     def respond_to(self, stimulus, *, rng: np.random.Generator) -> bool:
         """One answer to a built stimulus (True = yes); one ``rng.random()`` draw, as :meth:`respond`."""
+        return self.answer_to(stimulus, rng=rng)[0]
+
+    def answer_to(self, stimulus, *, rng: np.random.Generator) -> tuple[bool, float]:
+        """One answer to a built stimulus and the probability of "yes" it was drawn with (one ``rng.random()`` draw).
+
+        The same draw as :meth:`respond` (``rng.random() < p``), with the (masking: pooled) visibility
+        computed once for both.
+        """
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng={rng!r}: must be a numpy.random.Generator")
-        if stimulus.kind != "masking":
-            return self.respond(stimulus.contrast, mask_contrast=0.0, frequency_cpd=stimulus.frequency_cpd, rng=rng)
-        return bool(rng.random() < self.p_yes_to(stimulus))
+        p = self.p_yes_to(stimulus)
+        return bool(rng.random() < p), p
 
     def to_dict(self) -> dict:
         return {"kind": "simulated", "model": self.model.to_dict(), "false_alarm_rate": self.false_alarm_rate,

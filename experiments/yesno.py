@@ -357,8 +357,7 @@ class SimulatedPresenter:
         self.renderer.draw_stimulus(stimulus)
         self.renderer.finish()
         rng = trial_rng(self.key, self.seed, STREAM_OBSERVER, info.trial)
-        p = self.observer.p_yes_to(stimulus)  # masking: the JND model's pooling over every changed pair
-        yes = self.observer.respond_to(stimulus, rng=rng)
+        yes, p = self.observer.answer_to(stimulus, rng=rng)  # masking: the JND model's pooling over every changed pair
         return Answer(int(yes), "simulated", None, iso_utc(onset), iso_utc(utc_now()), p)
 
     def end(self, state: str) -> None:

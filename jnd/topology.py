@@ -183,14 +183,21 @@ def face_normals(vertices, faces) -> np.ndarray:
     """Unit normals of triangles by the right-hand rule on their winding ((m, 3); zero for zero-area faces)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    return _normalise(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
+    p0 = v[f[:, 0]]
+    n = _cross(v[f[:, 1]] - p0, v[f[:, 2]] - p0)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= length
+    n[~(length[:, 0] > 0)] = 0.0  # as _normalise: zero (and NaN) lengths give zero normals
+    return n
 
 
 def area_weighted_vertex_normals(vertices, faces) -> np.ndarray:
     """Unit vertex normals, the area-weighted mean of the face normals ((n, 3); zero where no face)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    p0 = v[f[:, 0]]
+    cross = _cross(v[f[:, 1]] - p0, v[f[:, 2]] - p0)
     return _normalise(_corner_sums(f, cross, v.shape[0]))
 
 

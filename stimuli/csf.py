@@ -17,7 +17,7 @@ Stimulus contrast (the paper leaves it open; our definition).  The largest Eq. (
 face pairs the displacement changes, i.e. the pairs the central vertex belongs to (its 6 spoke pairs
 and the 6 pairs across its 1-ring edges, paper Fig. 8).  The pair that attains it is *the displaced
 pair* (:attr:`CSFStimulus.pair`).  Contrast depends only on ``displacement / edge`` and the light, so
-the displacement is solved (bisection, :func:`stimuli.geometry.solve_bracketed`) on a unit-edge patch, then scaled.
+the displacement is solved (Brent's method, :func:`stimuli.geometry.solve_bracketed`) on a unit-edge patch, then scaled.
 
 Light (our choice).  A white directional light fixed relative to the plane and the camera, in the
 plane's horizontal cross-section: ``l = -sin(light_polar_deg) * U + cos(light_polar_deg) * N``, i.e.

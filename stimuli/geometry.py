@@ -222,34 +222,62 @@ def icosphere(subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- root finding
 
 
-def solve_bracketed(fn, lo: float, hi: float, *, xtol: float = 0.0, rtol: float = 1e-13, max_iter: int = 400) -> float:
-    """Root of ``fn`` in ``[lo, hi]`` where ``fn(lo) <= 0 <= fn(hi)``, by bisection.
+def solve_bracketed(fn, lo: float, hi: float, *, xtol: float = 0.0, rtol: float = 1e-13, max_iter: int = 200) -> float:
+    """Root of ``fn`` in ``[lo, hi]`` where ``fn(lo) <= 0 <= fn(hi)``, by Brent's method.
 
     ``stimuli`` may only import jnd, numpy, moderngl and glfw (DESIGN.md), so this stands in for
-    ``scipy.optimize.brentq``; the functions it solves here cost microseconds, so bisection to
-    ``xtol + rtol * |x|`` (a few dozen halvings) is fast enough.
+    ``scipy.optimize.brentq`` (Brent 1973, *Algorithms for Minimization without Derivatives*, ch. 4):
+    inverse quadratic interpolation or secant steps inside a bracket that always holds the root,
+    with a bisection whenever a step would not shrink it fast enough.  The root is returned to
+    within ``xtol + rtol * |x|``, in about 8-12 evaluations where bisection needs about 45.
 
     Raises
     ------
     ValueError
         If ``fn(lo) > 0`` or ``fn(hi) < 0`` (the root is not bracketed).
     """
-    flo, fhi = fn(lo), fn(hi)
-    if flo > 0 or fhi < 0:
-        raise ValueError(f"solve_bracketed: root not bracketed by [{lo!r}, {hi!r}] (f = {flo!r}, {fhi!r})")
-    if flo == 0:
-        return float(lo)
-    if fhi == 0:
-        return float(hi)
+    a, b = float(lo), float(hi)
+    fa, fb = float(fn(a)), float(fn(b))
+    if fa > 0 or fb < 0:
+        raise ValueError(f"solve_bracketed: root not bracketed by [{lo!r}, {hi!r}] (f = {fa!r}, {fb!r})")
+    if fa == 0:
+        return a
+    if fb == 0:
+        return b
+    c, fc = a, fa
+    d = e = b - a
     for _ in range(max_iter):
-        mid = 0.5 * (lo + hi)
-        if hi - lo <= xtol + rtol * abs(mid) or mid in (lo, hi):
-            return float(mid)
-        if fn(mid) < 0:
-            lo = mid
+        if (fb > 0) == (fc > 0):  # keep the root between b and c
+            c, fc = a, fa
+            d = e = b - a
+        if abs(fc) < abs(fb):  # b is the best estimate so far
+            a, b, c = b, c, b
+            fa, fb, fc = fb, fc, fb
+        tol = 0.5 * (xtol + rtol * abs(b)) + 2.0 * np.finfo(float).eps * abs(b)
+        half = 0.5 * (c - b)
+        if abs(half) <= tol or fb == 0:
+            return b
+        if abs(e) >= tol and abs(fa) > abs(fb):
+            s = fb / fa
+            if a == c:  # secant
+                p, q = 2.0 * half * s, 1.0 - s
+            else:  # inverse quadratic interpolation
+                qa, r = fa / fc, fb / fc
+                p = s * (2.0 * half * qa * (qa - r) - (b - a) * (r - 1.0))
+                q = (qa - 1.0) * (r - 1.0) * (s - 1.0)
+            if p > 0:
+                q = -q
+            p = abs(p)
+            if 2.0 * p < min(3.0 * half * q - abs(tol * q), abs(e * q)):
+                e, d = d, p / q
+            else:
+                d = e = half
         else:
-            hi = mid
-    return float(0.5 * (lo + hi))
+            d = e = half
+        a, fa = b, fb
+        b += d if abs(d) > tol else (tol if half > 0 else -tol)
+        fb = float(fn(b))
+    return b
 
 
 def bracket_and_solve(fn, lo: float, hi: float, *, limit: float, error: str, xtol: float = 0.0,

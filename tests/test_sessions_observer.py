@@ -94,5 +94,11 @@ def test_respond_to_draws_one_uniform_against_p_yes():
         rng, twin = np.random.default_rng(seed), np.random.default_rng(seed)
         assert obs.respond_to(s, rng=rng) == (twin.random() < p)
         assert rng.random() == twin.random()  # exactly one draw was used
+    for stimulus in (s, csf_stimulus(4.0, 0.02)):  # answer_to: the same draw, and the p it was drawn with
+        p = obs.p_yes_to(stimulus)
+        for seed in range(20):
+            rng, twin = np.random.default_rng(seed), np.random.default_rng(seed)
+            assert obs.answer_to(stimulus, rng=rng) == (twin.random() < p, p)
+            assert rng.random() == twin.random()
     with pytest.raises(TypeError, match="rng="):
         obs.respond_to(s, rng=0)

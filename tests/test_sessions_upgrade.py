@@ -111,8 +111,16 @@ def test_a_converted_crashed_session_resumes_as_if_never_interrupted(old, tmp_pa
     assert resumed.resumed and resumed.state == "completed" and resumed.n_run == 11 and resumed.n_logged == 18
     fresh = run_session(PROTOCOLS / "csf.toml", data_dir=tmp_path / "fresh", **kw)
     strip = lambda rows: [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in rows]  # noqa: E731
-    # trials 1-7 written by the old code, 8-18 by this one: the same as one uninterrupted run
-    assert strip(read_rows(resumed.tsv, YESNO_COLUMNS).rows) == strip(read_rows(fresh.tsv, YESNO_COLUMNS).rows)
+    # trials 1-7 written by the old code, 8-18 by this one: the same as one uninterrupted run.  The same
+    # answers, intensities and conditions; the stimulus geometry the old code solved by bisection is now
+    # solved by Brent's method (stimuli.geometry.solve_bracketed), both to 1e-13, so the floats agree to that.
+    rows_resumed, rows_fresh = strip(read_rows(resumed.tsv, YESNO_COLUMNS).rows), strip(read_rows(fresh.tsv, YESNO_COLUMNS).rows)
+    assert [r.keys() for r in rows_resumed] == [r.keys() for r in rows_fresh]
+    for a, b in zip(rows_resumed, rows_fresh, strict=True):
+        exact = {k: v for k, v in a.items() if not isinstance(v, float)}
+        assert exact == {k: b[k] for k in exact}
+        assert {k: v for k, v in a.items() if isinstance(v, float)} == pytest.approx(
+            {k: v for k, v in b.items() if isinstance(v, float)}, rel=1e-11, abs=1e-15)
     fragment = resumed.tsv.with_name(resumed.tsv.name + ".truncated-1")
     assert fragment.read_bytes() == (FIXTURE / "data" / "sub-f01" / "ses-2" / resumed.tsv.name).read_bytes()[-20:]
     assert [log.sidecar["state"] for log in read_folder(old).logs] == ["completed"] * 4

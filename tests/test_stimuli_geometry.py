@@ -114,6 +114,27 @@ def test_solve_bracketed_finds_roots_and_rejects_unbracketed():
         geo.solve_bracketed(lambda x: x + 1.0, 0.0, 1.0)
 
 
+@pytest.mark.parametrize("fn, lo, hi, root, max_evals", [
+    (lambda x: x**3 - 2.0, 0.0, 2.0, 2 ** (1 / 3), 12),          # smooth: interpolation steps
+    (lambda x: np.tanh(50 * (x - 0.3)), 0.0, 4.0, 0.3, 20),       # flat far from the root
+    (lambda x: -1.0 if x < 1 / 3 else 1.0, 0.0, 1.0, 1 / 3, 55),  # a step: only bisection helps
+    (lambda x: (x - 1e-9) * 1e12, 0.0, 1.0, 1e-9, 6),              # a root near 0 (absolute xtol)
+])
+def test_solve_bracketed_meets_its_tolerance_in_few_evaluations(fn, lo, hi, root, max_evals):
+    calls = []
+
+    def counted(x):
+        calls.append(x)
+        return fn(x)
+
+    x = geo.solve_bracketed(counted, lo, hi, xtol=1e-16, rtol=1e-13)
+    # the tolerance the stimuli ask for (stimuli/csf.py and masking.py), plus one ulp of slack
+    assert abs(x - root) <= 1e-16 + 1e-13 * abs(root) + np.spacing(root)
+    assert all(lo <= c <= hi for c in calls)  # never outside the bracket
+    # bisection from [lo, hi] to that tolerance takes log2((hi - lo) / tol) halvings: 45 for the cubic
+    assert len(calls) <= max_evals
+
+
 def test_bracket_and_solve_grows_the_bracket_then_bisects():
     ends = []
 
