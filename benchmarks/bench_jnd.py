@@ -6,6 +6,9 @@ Rows
 - horse.ply, 64 lights, light-independent: search seconds; budget 1.2 s.
 - horse.ply, 64 lights, light-independent, whole process ``jndlab profile horse.ply --light
   independent --lights 64 -o h.npy``: peak resident memory of that process; budget 180 MiB.
+- 400 small queries (8 vertices of horse.ply, 64 lights, one parallel call each), alone and in two
+  processes at once, with jndlab's OpenMP spin count and with libgomp's default (no budget: how
+  much two jndlab processes slow each other, ``jnd/_numba.py``).
 
 Each case runs in a fresh Python process so that its peak resident memory is its own.  The numba
 kernel is compiled (or loaded from its cache) on a few vertices before the clock starts, as it would
@@ -65,12 +68,37 @@ print(json.dumps({
 }))
 """
 
+#: Parallel kernel calls of a few vertices each, as the simplification and the simulated observers make them.
+SMALL_CALLS = 400
+SMALL_CHILD = r"""
+import sys, time
+import numpy as np
+from jnd.profiler import Profiler
+prof = Profiler(sys.argv[1])
+prof.thresholds(light="independent", n_lights=64, vertices=np.arange(4))
+t = time.perf_counter()
+for i in range(int(sys.argv[2])):
+    prof.thresholds(light="independent", n_lights=64, vertices=np.arange(8 * i, 8 * i + 8))
+print(time.perf_counter() - t)
+"""
+
+
 def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def _verdict(value: float, budget: float) -> str:
     return "PASS" if value <= budget else "FAIL"
+
+
+def _small_calls(mesh: Path, spin: str | None, processes: int) -> list[float]:
+    """Seconds of SMALL_CHILD in ``processes`` processes started together, at this GOMP_SPINCOUNT (None: jndlab's)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    if spin is not None:
+        env["GOMP_SPINCOUNT"] = spin
+    procs = [subprocess.Popen([sys.executable, "-c", SMALL_CHILD, str(mesh), str(SMALL_CALLS)], stdout=subprocess.PIPE,
+                              text=True, env=env) for _ in range(processes)]
+    return [float(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
 
 
 def main() -> None:
@@ -91,6 +119,11 @@ def main() -> None:
               f"{tgt:>9s} {verdict:4s} {cpp:7.2f}  {r['median']:.4g}, {r['evals']:.2f}", flush=True)
     print(f"(search = Profiler.thresholds after the first call; set-up = load_mesh + Profiler; numba threads: "
           f"{r['threads']}; first call (imports, cache load) {r['compile_s']:.1f} s)")
+    for label, spin in (("jndlab's", None), ("libgomp's default", "300000")):
+        alone = _small_calls(MESHES / "horse.ply", spin, 1)[0]
+        both = _small_calls(MESHES / "horse.ply", spin, 2)
+        print(f"{SMALL_CALLS} small queries (horse.ply, 64 lights), {label} OpenMP spin count: alone {alone:.2f} s, "
+              f"two processes at once {both[0]:.2f} s and {both[1]:.2f} s", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench_jnd.") as tmp:
         cmd = [str(BIN / "jndlab"), "profile", str(MESHES / "horse.ply"), "--light", "independent", "--lights", "64",
                "-o", str(Path(tmp) / "h.npy")]

@@ -15,13 +15,32 @@ the entry is removed straight after: ``scipy.linalg`` imports normally later in 
 ``scipy.linalg`` or the target is already loaded, this changes nothing.
 ``tests/test_jnd_numba_start.py`` checks the three claims: a profile process never imports
 ``scipy.linalg``; it still imports and works afterwards; ``np.dot`` still compiles.
+
+**Waiting threads.**  numba's parallel loops run on GNU OpenMP (``libgomp``), whose idle threads
+spin for ``GOMP_SPINCOUNT`` = 300,000 iterations after every parallel call before they sleep.
+Alone on the machine that costs nothing; but when two processes share the cores (two jndlab
+commands, the demo's parallel stages, a test run, a benchmark on a loaded machine), each one's
+spinning threads take the cores the other needs.  Measured on this 2-core machine (the light-
+independent profile of stanford-bunny.obj 4 times, then 300 small queries): 1.38 s alone; two
+such processes at once 9.5 s each with the default, 2.4 s with ``GOMP_SPINCOUNT=3000`` and 2.2 s
+with ``OMP_WAIT_POLICY=PASSIVE`` (no spinning), which however makes the simplification's many
+small parallel calls about 8 % slower alone (buste.off subdivided: 17.0 s default, 17.4 s at
+3000, 18.4 s passive).  So unless the user chose a policy (``OMP_WAIT_POLICY`` or
+``GOMP_SPINCOUNT`` in the environment), the spin count is set to :data:`SPIN_COUNT` here, before
+numba loads ``libgomp`` (at its first parallel call; libgomp reads the environment when it loads).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numba
+
+#: ``GOMP_SPINCOUNT`` of jndlab's processes unless the environment sets a wait policy (see above).
+SPIN_COUNT = "3000"
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["GOMP_SPINCOUNT"] = SPIN_COUNT
 
 _HIDDEN = "scipy.linalg.cython_blas"
 

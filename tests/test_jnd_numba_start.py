@@ -42,3 +42,38 @@ def test_a_profile_process_never_imports_scipy_linalg_and_it_still_works_after(m
     assert out["scipy_solve"] == [1.0, 0.5]
     assert out["cython_blas"]
     assert out["dot_matches_numpy"]  # np.dot asks for BLAS when it is compiled, and finds it then
+
+
+# libgomp reads its spin count from the environment when it loads: jnd._numba must set it before that.
+SPIN_CHILD = r"""
+import json, os, sys
+def gomp_loaded():
+    with open("/proc/self/maps") as f:
+        return "libgomp" in f.read()
+from jnd import _numba
+out = {"spin": os.environ.get("GOMP_SPINCOUNT"), "gomp_loaded_at_import": gomp_loaded()}
+from jnd.profiler import Profiler
+Profiler(sys.argv[1]).thresholds(light="independent", n_lights=4)  # a parallel kernel call
+out["gomp_loaded_after_profile"] = gomp_loaded()
+print(json.dumps(out))
+"""
+
+
+def _spin_child(mesh, **env):
+    import os
+
+    base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    res = subprocess.run([sys.executable, "-c", SPIN_CHILD, str(mesh)], capture_output=True, text=True, timeout=300,
+                         env={**base, **env})
+    assert res.returncode == 0, res.stderr[-2000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_idle_openmp_threads_spin_briefly_unless_the_user_chose_a_policy(mesh_path):
+    from jnd._numba import SPIN_COUNT
+
+    out = _spin_child(mesh_path("bimba.off"))
+    # set before libgomp loads (it loads at the first parallel call, and reads the variable then)
+    assert out == {"spin": SPIN_COUNT, "gomp_loaded_at_import": False, "gomp_loaded_after_profile": True}
+    assert _spin_child(mesh_path("bimba.off"), OMP_WAIT_POLICY="ACTIVE")["spin"] is None
+    assert _spin_child(mesh_path("bimba.off"), GOMP_SPINCOUNT="77")["spin"] == "77"
