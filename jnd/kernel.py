@@ -107,20 +107,17 @@ JUMP_ABS = 1e-14
 STALL_REL = 1e-7
 #: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound.
 REFINE_FRACTION = 0.8
-#: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_EDGE + FIRST_STEP_TANGENT * tau`` of
-#: the mean length of the edges at the vertex, ``tau`` the direction's component tangent to the
-#: vertex's faces, at most half the search bound; ``FIRST_STEP_OF_UPPER`` of the bound for a vertex
-#: without an incident edge in its pairs.  Measured: along the normal the JND is 0.4-3 % of the mean
-#: edge (5th-95th percentiles, buste.off and horse.ply, light-independent); along an edge it is 11 %
-#: (buste.off subdivided once) to 24 % (horse.ply) of the edge's length (medians; 5th percentiles
-#: 0.5 % and 6 %).  Evaluations per edge JND of the subdivided buste.off's simplification, exact and
-#: first-order: 6.47 / 6.57 with ``FIRST_STEP_TANGENT = 0``, 4.67 / 4.15 with 0.093.  It stays 0 for
-#: now: with 0.093 the simplification of the subdivided buste.off, in its changed collapse order,
-#: leaves one sliver standing almost perpendicular to the surface (vertices 25176, 4804, 25177 of
-#: the subdivided mesh; the same sliver, cos -0.008, appeared with another order change), which
-#: ``tests/test_apps_simplification.py`` rejects; the collapse checks must exclude it first.
+#: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_EDGE + tangent * tau`` of the mean
+#: length of the edges at the vertex, ``tau`` the direction's component tangent to the vertex's faces,
+#: at most half the search bound; ``FIRST_STEP_OF_UPPER`` of the bound for a vertex without an incident
+#: edge in its pairs.  Measured: along the normal the JND is 0.4-3 % of the mean edge (5th-95th
+#: percentiles, buste.off and horse.ply, light-independent); along an edge it is 11 % (buste.off
+#: subdivided once) to 24 % (horse.ply) of the edge's length (medians; 5th percentiles 0.5 % and 6 %).
+#: The profile (:func:`search`) passes ``tangent = 0``; the simplification's edge JNDs pass
+#: :data:`FIRST_STEP_TANGENT`: evaluations per edge JND of the subdivided buste.off's simplification
+#: 6.47 with 0, 4.67 with 0.093.
 FIRST_STEP_OF_EDGE = 0.007
-FIRST_STEP_TANGENT = 0.0
+FIRST_STEP_TANGENT = 0.093
 FIRST_STEP_OF_UPPER = 5e-4
 
 # modes of _pairs_step
@@ -626,7 +623,7 @@ def _interpolate(t_lo, x_lo, t_hi, x_hi, x_aim):
 
 
 @numba.njit(cache=True)
-def _first_step(qs, m, upper, dirs):
+def _first_step(qs, m, upper, dirs, tangent):
     """The sweep's first displacement (see :data:`FIRST_STEP_OF_EDGE`), from the query's state at
     ``d = 0`` (:func:`_prepare`): its incident edges are its pairs' shared edges through the vertex,
     and their faces' summed unit normals give the normal that the directions ``dirs`` (K, 3) are
@@ -653,7 +650,7 @@ def _first_step(qs, m, upper, dirs):
         for k in range(dirs.shape[0]):  # the smallest over the directions
             c = (dirs[k, 0] * nx + dirs[k, 1] * ny + dirs[k, 2] * nz) / nn
             tau = min(tau, np.sqrt(max(1.0 - c * c, 0.0)))
-    return min((FIRST_STEP_OF_EDGE + FIRST_STEP_TANGENT * tau) * e_sum / e_n, 0.5 * upper)
+    return min((FIRST_STEP_OF_EDGE + tangent * tau) * e_sum / e_n, 0.5 * upper)
 
 
 @numba.njit(cache=True)
@@ -899,7 +896,7 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
             else:
                 d, p, flag, ne = _first_crossing(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max,
                                                  th, precision, upper, max_evals, True,
-                                                 _first_step(qs, m, upper, dirs[i]))
+                                                 _first_step(qs, m, upper, dirs[i], 0.0))
             out_d[i] = d
             out_p[i] = p
             out_flag[i] = flag

@@ -200,8 +200,9 @@ def test_edge_jnds_equal_a_profiler_of_the_current_mesh(mesh_path, collapses):
     prof = Profiler(current, camera=simplifier.camera)
     upper = simplifier.jnd.upper_bound
     settings = profiler_search_settings(prof, light="independent", n_lights=16, upper_bound=upper)
+    # the Profiler's first step (tangent term 0), so that both searches take the same steps
     engine = EdgeJnd(prof.display, prof.camera, prof.model, light="independent", n_lights=16, settings=settings,
-                     reach=np.inf)
+                     reach=np.inf, first_step_tangent=0.0)
     src, dst = _half_edges(current)
     interior = state.interior[ids]
     keep = interior[src] & interior[dst]
@@ -210,9 +211,20 @@ def test_edge_jnds_equal_a_profiler_of_the_current_mesh(mesh_path, collapses):
     theirs = _profiler_edge_jnds(prof, src, dst, upper_bound=upper, n_lights=16)
     assert src.size > 15_000
     np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=0)
+    # The simplification's own first step along edges (kernel.FIRST_STEP_TANGENT) takes other steps to a first
+    # crossing in the same band p in [0.945, 0.95): with beta = 3.6 that band is -0.9 %..+1.0 % of d where the
+    # contrast grows linearly (driver module docstring), so two JNDs in it differ by < 2 % there.
+    stepped = EdgeJnd(prof.display, prof.camera, prof.model, light="independent", n_lights=16, settings=settings,
+                      reach=np.inf)
+    assert stepped.first_step_tangent > 0
+    ours_t = stepped.compute(state, ids[src], ids[dst])
+    rel = np.abs(ours_t / theirs - 1)
+    assert np.median(rel) < 2e-3 and np.mean(rel < 0.02) > 0.99, (np.median(rel), np.mean(rel < 0.02))
+    assert stepped.evaluations < engine.evaluations
     # ... and the simplifier's own bound is the edge length (1 - 1e-6) where that is smaller (cost.edge_search_bound).
     sample = np.arange(0, src.size, 997)
-    capped = EdgeJnd(prof.display, prof.camera, prof.model, light="independent", n_lights=16, settings=settings)
+    capped = EdgeJnd(prof.display, prof.camera, prof.model, light="independent", n_lights=16, settings=settings,
+                     first_step_tangent=0.0)
     ours_c = capped.compute(state, ids[src[sample]], ids[dst[sample]])
     bounds = edge_search_bound(np.linalg.norm(current.vertices[dst[sample]] - current.vertices[src[sample]], axis=1),
                                upper)

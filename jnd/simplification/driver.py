@@ -12,7 +12,8 @@ The three steps and where they live:
 
 Updates are incremental: only the JNDs of influenced vertices are recomputed, and only when an edge
 that needs them reaches the front of the queue.  The first queue order comes from coarse JNDs, with
-:data:`ORDER_LIGHTS` lights of the light-independent pattern instead of ``n_lights``: on the
+:data:`ORDER_LIGHTS` lights of the light-independent pattern instead of ``n_lights`` and a visibility band
+ten times wider (:data:`ORDER_PRECISION`, 0.05; the coarse pass of the subdivided buste.off 4.7 s -> 2.8 s): on the
 once-subdivided buste.off only 3,896 of the 195,804 JNDs of a full first pass at 64 lights were ever
 used, the others being out of date (a collapse nearby) before their edge reached the front, so the
 first pass only orders the queue, at a fraction of the cost, and every edge gets its exact JNDs when
@@ -87,6 +88,8 @@ DEFAULT_BATCH_SIZE = 512
 STALE_PENALTY = 0.02
 #: Lights of the coarse JNDs that give the first queue order in the light-independent mode.
 ORDER_LIGHTS = 8
+#: Precision (visibility band half-width) of the coarse JNDs: they only order the queue.
+ORDER_PRECISION = 0.05
 #: JNDs per call while the first costs of every edge are computed (progress is reported per chunk).
 _INITIAL_CHUNK = 1 << 15
 
@@ -261,7 +264,8 @@ class Simplifier:
                            settings=search)
         independent = isinstance(options.light, str) and options.light == "independent"
         self.order_jnd = (EdgeJnd(self.display, self.camera, self.model, light=options.light, n_lights=ORDER_LIGHTS,
-                                  settings=search) if independent and options.n_lights > ORDER_LIGHTS else None)
+                                  settings={**search, "precision": ORDER_PRECISION})
+                          if independent and options.n_lights > ORDER_LIGHTS else None)
         self.state = MeshState.from_topology(topo, ~boundary_vertices(topo))
         self.queue = EdgeQueue.for_faces(topo.faces.shape[0])
         n, m = topo.positions.shape[0], topo.faces.shape[0]

@@ -67,6 +67,9 @@ class EdgeJnd:
     reach : float
         Search bound along an edge as a fraction of its length (:data:`.cost.EDGE_REACH`; ``inf``
         searches every edge up to ``upper_bound``, as a Profiler does).
+    first_step_tangent : float
+        The tangent term of the search's first step (:data:`jnd.kernel.FIRST_STEP_TANGENT`; 0 starts
+        as the Profiler does, which only the step control and so the last digits of the JND depend on).
 
     Attributes
     ----------
@@ -77,12 +80,14 @@ class EdgeJnd:
     """
 
     def __init__(self, display: Display, camera: Camera, model: PerceptualModel, *, light, n_lights: int,
-                 settings: dict, reach: float = EDGE_REACH) -> None:
+                 settings: dict, reach: float = EDGE_REACH,
+                 first_step_tangent: float = kernel.FIRST_STEP_TANGENT) -> None:
         self.display = display
         self.camera = camera
         self.model = model
         self.upper_bound = float(settings["upper_bound"])
         self.reach = float(reach)
+        self.first_step_tangent = float(first_step_tangent)
         self.threshold = float(settings["visibility_threshold"])
         self.precision = float(settings["precision"])
         self.method = _SEARCH_METHODS[settings["search"]]
@@ -118,7 +123,7 @@ class EdgeJnd:
             verts, req_ptr, np.ascontiguousarray(dst[order]), state.pos, state.faces, state.vf_start, state.vf_count,
             state.pool, self.upper_bound, self.reach, self.fixed, self.independent, self.polar_fraction, self.azimuth,
             self.view, self.cam, self.model_array, self.csf_max, self.threshold, self.precision, self.method,
-            MAX_EVALUATIONS)
+            MAX_EVALUATIONS, self.first_step_tangent)
         out[order] = values
         self.queries += int(src.size)
         self.evaluations += int(evals.sum())
@@ -276,7 +281,8 @@ def _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
 
 @numba.njit(parallel=True, cache=True)
 def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_bound, reach, fixed_lights,
-               independent, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, method, max_evals):
+               independent, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, method, max_evals,
+               tangent):
     """Algorithm 1 for every request ``verts[i] -> dst[r]`` (``r`` in ``req_ptr[i]:req_ptr[i+1]``).
 
     Returns ``(jnd, flags, evaluations)`` per request.
@@ -329,7 +335,7 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
                 # (no evaluation at the bound: it only sets FLAG_NON_MONOTONE, which costs do not use)
                 d, p, flag, ne = kernel._first_crossing(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
                                                         precision, upper, max_evals, False,
-                                                        kernel._first_step(qs, m, upper, dirs))
+                                                        kernel._first_step(qs, m, upper, dirs, tangent))
             out[r] = d
             flags[r] = flag
             evals[r] = ne

@@ -17,9 +17,12 @@ result stays a 2-manifold (the rule used before this version also refused a coll
 of them existed, which forbids removing a vertex of valence 3 and left 904 of the 24,474 midpoints
 of the once-subdivided buste.off in place); (3) no face around the edge
 flips or degenerates: each face that keeps an endpoint keeps a non-zero area and a normal with a
-positive dot product with its old normal *and* with the input mesh's vertex normals at its three
-corners.  (The first test alone lets a face turn by up to 90 degrees per collapse, and two such
-turns fold it over: we saw it happen on bimba.off.)
+positive dot product with its old normal, and a cosine above :data:`MIN_CORNER_COS` (0.2, 78
+degrees) with the input mesh's vertex normals at its three corners.  (The first test alone lets a
+face turn by up to 90 degrees per collapse, and two such turns fold it over: we saw it happen on
+bimba.off.  With the corner test at cosine 0, the once-subdivided buste.off kept a sliver standing
+on edge, its normal at cosine 0.003 with a corner's normal and -0.011 with the surface beneath it;
+at 0.2 no face of that run's result is flipped.)
 """
 
 from __future__ import annotations
@@ -35,6 +38,10 @@ from .state import has_vertex, twin
 NEED_JNDS = 0   # the request buffer is full: deliver JNDs, then advance again
 QUEUE_EMPTY = 1  # nothing left to collapse in this phase
 TARGET_REACHED = 2
+
+#: Smallest cosine between a changed face's normal and the input mesh's vertex normal at each of its
+#: corners (module docstring, rule 3): a face may not stand within 12 degrees of on edge to the input.
+MIN_CORNER_COS = 0.2
 
 #: Counters of a run (``counters`` array indices).
 C_COLLAPSES, C_ALIVE, C_MARK, C_REQUESTS = 0, 1, 2, 3
@@ -73,7 +80,8 @@ def _flip_free(a, b, p, faces, vf_start, vf_count, pool, pos, normals0):
             return False
         for k in range(3):
             vk = faces[f, k]
-            if n_new[0] * normals0[vk, 0] + n_new[1] * normals0[vk, 1] + n_new[2] * normals0[vk, 2] <= 0.0:
+            dot = n_new[0] * normals0[vk, 0] + n_new[1] * normals0[vk, 1] + n_new[2] * normals0[vk, 2]
+            if dot <= MIN_CORNER_COS * area_new:
                 return False
     return True
 
