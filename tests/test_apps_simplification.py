@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from jnd import kernel
 from jnd.errors import JndlabError
 from jnd.mesh import Mesh, load_mesh
 from jnd.profiler import Profiler
@@ -269,6 +270,10 @@ def test_spot_stops_by_itself_and_fresh_jnds_agree(mesh_path):
     # no valid edge with cost <= 0.
     assert fresh_collapsible(mesh, r, simplifier) == 0
     assert manifold_report(r.mesh)["valid_manifold"] and flipped_faces(r.mesh, mesh).sum() == 0
+    # every search is counted under its flag value, those with FLAG_NON_MONOTONE (16) among them
+    counts = simplifier.jnd.flag_counts
+    assert counts.sum() == simplifier.jnd.queries  # the run's and fresh_collapsible's
+    assert counts[kernel.FLAG_NON_MONOTONE:].sum() > 0  # spot.obj has such edges (404 of 19,122 searches at 16 lights, measured)
 
 
 def test_fig15_invisible_part_is_simplified_visible_noise_is_kept(rng):

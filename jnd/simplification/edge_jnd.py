@@ -38,6 +38,9 @@ from ..topology import ROLE_A, ROLE_B, ROLE_E0, ROLE_E1
 from .cost import EDGE_REACH
 from .state import MeshState, corner, sorted_faces, twin
 
+#: Distinct values of the kernel's flag bit field (``flag_counts``' length).
+_FLAG_VALUES = 2 * kernel.FLAG_BEHIND_CAMERA
+
 _SEARCH_METHODS = {"first-crossing": kernel.METHOD_FIRST_CROSSING, "bisection": kernel.METHOD_BISECTION}
 
 
@@ -75,7 +78,7 @@ class EdgeJnd:
     ----------
     queries, evaluations : int
         Half-edge JNDs computed so far and the visibility evaluations their searches used.
-    flag_counts : (16,) int64
+    flag_counts : (64,) int64
         How many searches ended with each :mod:`jnd.kernel` flag value (0: found in the band).
     """
 
@@ -106,7 +109,7 @@ class EdgeJnd:
         self.csf_max = csf_upper_bound(model, display.nyquist_cpd)  # as the Profiler's bound uses it
         self.queries = 0
         self.evaluations = 0
-        self.flag_counts = np.zeros(16, dtype=np.int64)
+        self.flag_counts = np.zeros(_FLAG_VALUES, dtype=np.int64)
 
     def compute(self, state: MeshState, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         """(q,) float64: the JND of ``src[i]`` displaced towards ``dst[i]`` on the current mesh, model units."""
@@ -127,7 +130,7 @@ class EdgeJnd:
         out[order] = values
         self.queries += int(src.size)
         self.evaluations += int(evals.sum())
-        self.flag_counts += np.bincount(flags, minlength=16)[:16]
+        self.flag_counts += np.bincount(flags, minlength=_FLAG_VALUES)
         return out
 
 
