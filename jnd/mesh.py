@@ -232,9 +232,37 @@ def _read_obj(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- OFF
 
 
+def _read_off_triangles(text: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The common OFF file read at numpy's speed: no comments, three coordinates per vertex and triangles
+    only, nothing else (no colours).  None when the text is not exactly that (:func:`_read_off` then reads
+    it line by line, and reports what is wrong).  bimba.off: 0.25 s line by line."""
+    if "#" in text:
+        return None
+    head = text.split(maxsplit=4)
+    if len(head) < 4 or head[0].upper() != "OFF" or not (head[1].isdigit() and head[2].isdigit()):
+        return None
+    nv, nf = int(head[1]), int(head[2])
+    try:
+        values = np.array(head[4].split() if len(head) > 4 else [], dtype=np.float64)
+    except ValueError:
+        return None
+    if not head[3].isdigit() or values.size != 3 * nv + 4 * nf:
+        return None
+    corners = values[3 * nv:].reshape(nf, 4)
+    if nf == 0 or np.any(corners[:, 0] != 3):
+        return None
+    tri = corners[:, 1:]
+    if not np.all((tri >= 0) & (tri < nv) & (tri == np.floor(tri))):
+        return None
+    return values[:3 * nv].reshape(nv, 3), tri.astype(np.int64)
+
+
 def _read_off(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Plain OFF, one vertex or face per line; values after a face's indices (colours) are ignored."""
     text = data.decode("utf-8-sig", errors="replace")
+    fast = _read_off_triangles(text)
+    if fast is not None:
+        return fast
     words = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
     words = [w for w in words if w]
     if not words or not words[0][0].upper().startswith("OFF"):

@@ -174,3 +174,32 @@ def test_triangle_strips_are_converted_like_the_strip_by_strip_loop(rng):
     for _ in range(300):
         strips = np.append(rng.integers(-1, 6, size=rng.integers(0, 40)), -1)
         np.testing.assert_array_equal(_strips_to_triangles(strips), by_loop(strips))
+
+
+@pytest.mark.parametrize("name", ["bimba.off", "buste.off"])
+def test_off_fast_path_reads_what_the_line_by_line_reader_reads(mesh_path, name):
+    from jnd.mesh import _read_off, _read_off_triangles
+
+    path = mesh_path(name)
+    text = path.read_text()
+    fast = _read_off_triangles(text)
+    assert fast is not None  # the shared meshes are plain triangle OFF files
+    slow = _read_off(("# a comment: the line-by-line reader\n" + text).encode(), path)
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+    assert fast[1].dtype == np.int64 and fast[0].shape == (int(text.split()[1]), 3)
+
+
+@pytest.mark.parametrize("text", [
+    "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 255 0 0\n",  # a face colour: ignored by the line reader
+    "OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0\n3 0 1 2\n4 1 3 2 0\n",  # a quad
+    "OFF 3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",  # counts on the OFF line
+])
+def test_off_files_the_fast_path_declines_are_read_line_by_line(tmp_path, text):
+    from jnd.mesh import _read_off_triangles
+
+    path = tmp_path / "m.off"
+    path.write_text(text)
+    mesh = load_mesh(path)
+    assert mesh.n_vertices == int(text.split()[1]) and np.all(mesh.faces[0] == [0, 1, 2])
+    if "255" in text or "\n4 " in text:
+        assert _read_off_triangles(text) is None
