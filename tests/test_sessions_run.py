@@ -153,7 +153,7 @@ def test_compact_csf_plane_has_the_full_planes_metadata():
         a, b = full.build(plan, 0.05), compact.build(plan, 0.05)
         assert b.test.n_faces < a.test.n_faces or plan.frequency_cpd < 1.2
         # The edge is solved for each viewport's camera and the contrast measured on each lattice's own
-        # coordinates, both to the solver's 1e-13 (stimuli/csf.py): equal to rounding (up to 8 ulp seen).
+        # coordinates, both to the solver's 1e-13 (stimuli/csf.py): equal to rounding (9 ulp seen).
         assert b.contrast == pytest.approx(a.contrast, rel=1e-13)
         assert b.displacement == pytest.approx(a.displacement, rel=1e-12)
         assert b.frequency_cpd == pytest.approx(a.frequency_cpd, rel=1e-12)

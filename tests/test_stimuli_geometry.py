@@ -131,7 +131,7 @@ def test_solve_bracketed_meets_its_tolerance_in_few_evaluations(fn, lo, hi, root
     # the tolerance the stimuli ask for (stimuli/csf.py and masking.py), plus one ulp of slack
     assert abs(x - root) <= 1e-16 + 1e-13 * abs(root) + np.spacing(root)
     assert all(lo <= c <= hi for c in calls)  # never outside the bracket
-    # bisection from [lo, hi] to that tolerance takes log2((hi - lo) / tol) halvings: 45 for the cubic
+    # bisection from [lo, hi] to that tolerance takes log2((hi - lo) / tol) halvings: 44 for the cubic
     assert len(calls) <= max_evals
 
 
