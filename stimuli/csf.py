@@ -30,7 +30,7 @@ contrast below 1 can be reached (the tilted face becomes black at contrast 1).
 
 Frequency.  The frequency of the displaced pair in the *test* mesh (displacement included; the
 displaced vertex is one end of its cycle, Eq. 10) is the commanded frequency: the edge length is
-solved (bisection) so that the on-screen length of its cycle, projected by the camera
+solved (Brent's method) so that the on-screen length of its cycle, projected by the camera
 (:meth:`jnd.display.Camera.length_px`), is ``display.cycle_px(frequency_cpd)``.  The same pair in
 the reference has a frequency that differs by less than 0.25 % for contrasts up to 0.5
 (:attr:`CSFStimulus.reference_frequency_cpd`).

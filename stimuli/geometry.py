@@ -282,7 +282,7 @@ def solve_bracketed(fn, lo: float, hi: float, *, xtol: float = 0.0, rtol: float 
 
 def bracket_and_solve(fn, lo: float, hi: float, *, limit: float, error: str, xtol: float = 0.0,
                       rtol: float = 1e-13) -> float:
-    """Root of an increasing ``fn`` above ``lo``: double ``hi`` until ``fn(hi) >= 0``, then bisect.
+    """Root of an increasing ``fn`` above ``lo``: double ``hi`` until ``fn(hi) >= 0``, then :func:`solve_bracketed`.
 
     The step both stimulus builders share: the quantity solved for (a displacement, a radius, an
     edge) grows from ``lo`` (where ``fn <= 0``) and ``hi`` is a first guess; ``hi`` is doubled while
