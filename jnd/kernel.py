@@ -3,7 +3,8 @@
 Compiled with numba (numpy alone cannot do the light-independent mode at interactive speed: a
 vertex affects about 12 face pairs, the light-independent mode evaluates each under 64-256 lights,
 and the search evaluates that several times per vertex).  The perceptual formulas are not
-rewritten here: they are :mod:`jnd.perception`'s own functions, compiled.  Queries run in parallel
+rewritten here: they are :mod:`jnd.perception`'s own functions, compiled (Eq. 7 with one power fewer when
+``s = 1``, the same numbers: :func:`_masking`).  Queries run in parallel
 over blocks of vertices (``numba.prange``); every vertex is computed on its own with the same
 arithmetic whatever the number of threads, so results are identical to a serial run, bit for bit.
 
@@ -125,7 +126,15 @@ _VALUE = 0  # visibility at d1 only
 _BOUND = 2  # ... and the bound over [d0, d1] from the state at d0, and the state at d1 for a later step
 
 _csf = numba.njit(cache=True)(perception.csf_formula)
-_masking = numba.njit(cache=True)(perception.masking_formula)
+
+
+@numba.njit(cache=True)
+def _masking(c_norm, k1, k2, s, b):
+    """Eq. (7), :func:`jnd.perception.masking_formula`'s numbers, without the power ``x**s`` when ``s == 1``
+    (the paper's fit): ``pow(x, 1.0)`` is ``x`` exactly, and the pow it saves was a third of the search's
+    (``tests/test_jnd_kernel.py`` compares the two bit for bit)."""
+    x = k2 * c_norm if s == 1.0 else (k2 * c_norm) ** s
+    return (1.0 + (k1 * x) ** b) ** (1.0 / b)
 
 
 @numba.njit(cache=True, inline="always")
@@ -317,20 +326,29 @@ def _prepare(v, nk, pairs_of_v, roles_of_v, positions, pairs, na0, nb0, sens0_al
         e0 = 1.0 if s == 1.0 else sens ** (s - 1.0)
         sens_inv = 1.0 / sens if sens != 0.0 else np.inf
         counts = sens >= 0.0  # a negative sensitivity marks a pair that does not count (behind the camera)
+        # Short loops over the lights, each writing one to three arrays, so that they vectorise (one loop
+        # writing all eight did not): buste.off at 256 lights, one thread, 2.13 -> 1.94 s.
+        nax, nay, naz = na0[p, 0], na0[p, 1], na0[p, 2]
+        nbx, nby, nbz = nb0[p, 0], nb0[p, 1], nb0[p, 2]
+        for l in range(nl):
+            ra[0, 0, j, l] = lights[0, l] * nax + lights[1, l] * nay + lights[2, l] * naz
+            rb[0, 0, j, l] = lights[0, l] * nbx + lights[1, l] * nby + lights[2, l] * nbz
         for l in range(nl):
             # Not lit on both faces: the pair does not count under this light (module docstring).
-            la = lights[0, l] * na0[p, 0] + lights[1, l] * na0[p, 1] + lights[2, l] * na0[p, 2]
-            lb = lights[0, l] * nb0[p, 0] + lights[1, l] * nb0[p, 1] + lights[2, l] * nb0[p, 2]
-            lit = counts and la > 0.0 and lb > 0.0
+            la = ra[0, 0, j, l]
+            lb = rb[0, 0, j, l]
+            lit = counts & (la > 0.0) & (lb > 0.0)
             c = _ab(la - lb) / _mx(la + lb, 1e-300)
-            g = k1 * k2 * c if s == 1.0 else k1 * (k2 * c) ** s
-            ra[0, 0, j, l] = la
-            rb[0, 0, j, l] = lb
             c0[j, l] = c if lit else -1.0
             cs[0, 0, j, l] = c if lit else 0.0
+        for l in range(nl):
+            c = c0[j, l]
+            lit = c >= 0.0
+            g = k1 * k2 * c if s == 1.0 else k1 * (k2 * _mx(c, 0.0)) ** s
             gain[j, l] = g if lit else 0.0
             inv_floor[j, l] = 1.0 / _mx(sens_inv, g * e0) if lit else 0.0
             inv_gain[j, l] = (1.0 / g if g > 0.0 else np.inf) if lit else 0.0
+        for l in range(nl):
             t0[j, l] = -1.0
         for l in range(nl):
             n_count += 1 if c0[j, l] >= 0.0 else 0
@@ -556,7 +574,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             kb2 = 0.0
             for l in range(nl):
                 xb = w_xb[l]
-                if xb >= REFINE_FRACTION * x_cert and c0[j, l] >= 0.0:  # (a bound the step control can use)
+                # Refined only where it can matter: a bound the step control can use (REFINE_FRACTION), and
+                # above the largest so far (the refined bound is below the cheap one, up to rounding, so it
+                # would change neither bmax nor fail; bmax >= x_cert only when fail is already set).
+                if xb >= REFINE_FRACTION * x_cert and xb * (1.0 + 1e-12) >= bmax and c0[j, l] >= 0.0:
                     cj = c0[j, l]
                     dcb = w_dcb[l]
                     if r < 2 and step > 0.0:
