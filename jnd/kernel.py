@@ -327,7 +327,7 @@ def _prepare(v, nk, pairs_of_v, roles_of_v, positions, pairs, na0, nb0, sens0_al
         sens_inv = 1.0 / sens if sens != 0.0 else np.inf
         counts = sens >= 0.0  # a negative sensitivity marks a pair that does not count (behind the camera)
         # Short loops over the lights, each writing one to three arrays, so that they vectorise (one loop
-        # writing all eight did not): buste.off at 256 lights, one thread, 2.13 -> 1.94 s.
+        # writing all eight did not): buste.off at 256 lights, one thread, 2.04-2.13 -> 1.94-2.01 s.
         nax, nay, naz = na0[p, 0], na0[p, 1], na0[p, 2]
         nbx, nby, nbz = nb0[p, 0], nb0[p, 1], nb0[p, 2]
         for l in range(nl):
