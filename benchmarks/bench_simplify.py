@@ -66,7 +66,7 @@ r = simplify(mesh)
 seconds, cpu_s = time.perf_counter() - t, cpu() - c
 out = {"vertices_before": r.vertices_before, "vertices_after": r.vertices_after, "seconds": seconds, "cpu_s": cpu_s,
        "peak_mib": peak_mib(), "reduction": r.reduction,
-       "stopped": r.stopped, "jnd_queries": r.jnd_queries, "collapses": r.collapses,
+       "stopped": r.stopped, "jnd_queries": r.jnd_queries, "jnd_proofs": r.jnd_proofs, "collapses": r.collapses,
        "valid_manifold": manifold_report(r.mesh)["valid_manifold"],
        "threads": __import__("numba").get_num_threads(), "load": os.getloadavg()[0]}
 if n_original is not None:
@@ -101,7 +101,8 @@ def main() -> None:
             verdict = f"<= {budget:g} s, <= {MIB_BUDGET} MiB: {'PASS' if ok else 'FAIL'}"
         print(f"{label:52s} {verts:>19s} {r['seconds']:8.1f} {r['peak_mib']:8.0f} {100 * r['reduction']:5.1f}%  "
               f"{verdict}  [load {r['load']:.1f}]", flush=True)
-        extra = [f"CPU {r['cpu_s']:.1f} s", f"stopped: {r['stopped']}", f"{r['collapses']:,} collapses", f"{r['jnd_queries']:,} edge JNDs",
+        extra = [f"CPU {r['cpu_s']:.1f} s", f"stopped: {r['stopped']}", f"{r['collapses']:,} collapses", f"{r['jnd_queries']:,} edge JNDs searched",
+                 f"{r['jnd_proofs']:,} half-edges proved visible by one evaluation",
                  f"valid manifold: {r['valid_manifold']}"]
         if "midpoints_left" in r:
             extra.append(f"midpoints left: {r['midpoints_left']}")

@@ -235,6 +235,44 @@ def test_edge_jnds_equal_a_profiler_of_the_current_mesh(mesh_path, collapses):
     np.testing.assert_allclose(ours_c, theirs_c, rtol=1e-9, atol=0)
 
 
+def test_a_test_displacement_proves_the_jnd_below_it_and_changes_nothing_else(mesh_path):
+    """EdgeJnd.compute's ``test_at``: where the visibility there reaches the threshold, the search's JND is below it.
+
+    The first-crossing search proves every displacement up to its JND invisible, so a displacement shown
+    visible bounds the JND from above (what lets the simplification set a visible edge aside without its
+    JNDs, jnd.simplification.selection).  Checked against the searched JNDs of every interior half-edge of
+    spot.obj at 16 lights: a test at 1.5 x the JND proves (the visibility grows past the threshold just
+    above the JND on almost every edge), every proof is above the searched JND, a test at 0.5 x proves
+    nothing and leaves the searched JNDs the same bit for bit, and a test beyond the bound proves without
+    evaluating anything.  The reach-first try (an infinite guess) returns the same JNDs bit for bit.
+    """
+    mesh = load_mesh(mesh_path("spot.obj"))
+    simplifier = Simplifier(mesh, options=SimplifyOptions(n_lights=16))
+    state = simplifier.state
+    src, dst = _half_edges(Mesh(state.pos, state.faces, "spot"))
+    keep = state.interior[src] & state.interior[dst]
+    src, dst = src[keep], dst[keep]
+    engine = simplifier.jnd
+    jnd = engine.compute(state, src, dst)
+    evaluations = engine.evaluations
+    assert not engine.last_proved.any()
+    above = engine.compute(state, src, dst, test_at=1.5 * jnd)
+    proved = engine.last_proved
+    assert proved.mean() > 0.9, proved.mean()  # measured: 0.99
+    assert np.all(jnd[proved] < above[proved]) and np.array_equal(above[proved], 1.5 * jnd[proved])
+    np.testing.assert_array_equal(above[~proved], jnd[~proved])  # not proved: searched as without the test
+    below = engine.compute(state, src, dst, test_at=0.5 * jnd)
+    assert not engine.last_proved.any()
+    np.testing.assert_array_equal(below, jnd)
+    length = np.linalg.norm(state.pos[dst] - state.pos[src], axis=1)
+    before = engine.evaluations
+    beyond = engine.compute(state, src, dst, test_at=2.0 * length)
+    assert engine.last_proved.all() and engine.evaluations == before and np.array_equal(beyond, 2.0 * length)
+    reach_first = engine.compute(state, src, dst, guess=np.full(src.size, np.inf))
+    np.testing.assert_array_equal(reach_first, jnd)
+    assert engine.proofs == int(proved.sum()) + src.size and engine.evaluations > evaluations
+
+
 def fresh_collapsible(original: Mesh, result, simplifier: Simplifier) -> int:
     """Edges of the output that a *fresh* computation would still collapse: valid and cost <= 0.
 
@@ -270,6 +308,9 @@ def test_spot_stops_by_itself_and_fresh_jnds_agree(mesh_path):
     # no valid edge with cost <= 0.
     assert fresh_collapsible(mesh, r, simplifier) == 0
     assert manifold_report(r.mesh)["valid_manifold"] and flipped_faces(r.mesh, mesh).sum() == 0
+    # edges set aside as proved visible (a displacement below their length shown visible) are among those
+    # the fresh check above searched: none of them could be collapsed
+    assert r.jnd_proofs > 0
     # every search is counted under its flag value, those with FLAG_NON_MONOTONE (16) among them
     counts = simplifier.jnd.flag_counts
     assert counts.sum() == simplifier.jnd.queries  # the run's and fresh_collapsible's

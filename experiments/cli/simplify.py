@@ -136,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"{args.mesh}: {result.vertices_before} -> {result.vertices_after} vertices "
           f"({100 * result.reduction:.1f} % fewer), {result.faces_before} -> {result.faces_after} faces")
-    print(f"{result.collapses} collapses, {result.jnd_queries} edge JNDs in {result.jnd_batches} batches; "
+    print(f"{result.collapses} collapses, {result.jnd_queries} edge JNDs searched and {result.jnd_proofs} edges "
+          f"proved visible by one evaluation, in {result.jnd_batches} batches; "
           f"stopped: {result.stopped}; largest cost collapsed {result.max_cost:.4g}")
     print(f"output: {'valid manifold' if after['valid_manifold'] else 'NOT a valid manifold'}, "
           f"{after['boundary_loops']} boundary loops (input {before['boundary_loops']})")

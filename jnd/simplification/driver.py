@@ -33,6 +33,19 @@ finds a JND only to within its precision (visibility 0.95 +- 0.005, i.e. -0.9 % 
 displacement where the contrast change grows linearly with it, Eq. 11 with beta = 3.6), which leaves
 a cost ``c = 1 - (jnd_1 + jnd_2) / L`` uncertain by up to ``0.0097 * (1 - c)``, 0.019 at ``c = -1``.
 
+An edge that is visible does not need its JNDs, only a proof that ``c > 0``, i.e. that they sum to
+less than the edge's length ``L``.  The first-crossing search proves every displacement up to its
+JND invisible, so a displacement shown visible by one exact evaluation bounds the JND from above
+(:meth:`.edge_jnd.EdgeJnd.compute`'s ``test_at``).  So where an edge's last cost (the coarse one, or
+the last before a collapse nearby) was above 0, its out-of-date halves are tested instead of searched:
+each at its last JND plus half the slack the two left (summing to just under ``L``), or, when the
+other half is current, halfway between its last JND and what the other leaves of ``L``.  Two proofs
+(or a proof and a JND) that sum to less than ``L`` set the edge aside as visible (:mod:`.selection`);
+a test that fails falls back to the search in the same call, and an edge whose bounds no longer sum
+to less than ``L`` (a collapse changed the other half) has its bounded halves searched.  Measured on
+the once-subdivided buste.off: 202,274 searches before, 132,200 searches and 97,937 proofs after,
+7,360 vertices left instead of 7,368 (the collapse order differs slightly: the batches differ).
+
 Choices the paper leaves open, made here:
 
 - **Light.** The light-independent mode by default: a simplified mesh is viewed interactively,
@@ -80,12 +93,15 @@ from .checks import manifold_report
 from .cost import EDGE_REACH, edge_cost
 from .edge_jnd import EdgeJnd, profiler_search_settings
 from .queue import EdgeQueue
-from .state import MeshState
+from .state import MeshState, twin_slots
 
 #: Half-edge JNDs computed per batch (see the module docstring).
 DEFAULT_BATCH_SIZE = 512
 #: Added to the queue key of an edge queued again with out-of-date JNDs (see the module docstring).
 STALE_PENALTY = 0.02
+#: A half-edge is tested at ``(1 - PROOF_MARGIN)`` of the edge's length left by its twin's JND (or bound), so that
+#: the two sum to less than the length in floating point too.
+PROOF_MARGIN = 1e-9
 #: Lights of the coarse JNDs that give the first queue order in the light-independent mode.
 ORDER_LIGHTS = 8
 #: Precision (visibility band half-width) of the coarse JNDs: they only order the queue.
@@ -171,7 +187,10 @@ class SimplificationResult:
         Merged (distinct) vertices of the input, vertices of the output.
     faces_before, faces_after : int
     collapses, jnd_queries, jnd_batches : int
-        Edge collapses, half-edge JNDs computed and the batches they were computed in.
+        Edge collapses, half-edge JNDs searched and the batches they were computed in.
+    jnd_proofs : int
+        Half-edges shown visible below the length their twin left them by one evaluation, instead of a search
+        (:mod:`.selection`).
     stopped : str
         ``"jnd"`` (no edge with cost <= 0 can be collapsed), ``"target"``, or ``"no valid collapse"``
         (with a target: no valid edge left).
@@ -190,6 +209,7 @@ class SimplificationResult:
     collapses: int
     jnd_queries: int
     jnd_batches: int
+    jnd_proofs: int
     stopped: str
     max_cost: float
     seconds: float
@@ -210,6 +230,7 @@ class SimplificationResult:
             "collapses": self.collapses,
             "jnd_queries": self.jnd_queries,
             "jnd_batches": self.jnd_batches,
+            "jnd_proofs": self.jnd_proofs,
             "stopped": self.stopped,
             "max_cost": self.max_cost,
             "seconds": self.seconds,
@@ -225,6 +246,31 @@ def check_manifold(topo, source: str) -> None:
     if bad:
         detail = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in bad.items())
         raise JndlabError(f"{source}: simplification needs a manifold, consistently oriented mesh ({detail})")
+
+
+def _known(jnd):
+    """A last JND usable as a guess: itself where positive and finite, else 0."""
+    return np.where(np.isfinite(jnd) & (jnd > 0.0), jnd, 0.0)
+
+
+def _test_point(length, twin_jnd, last_jnd):
+    """Where to test a half-edge whose twin has ``twin_jnd`` (or a bound of it) on edges of ``length``: halfway
+    between its last JND (a guess; 0 if unknown) and the rest of the length, so that the proof survives the
+    twin's JND growing by half the slack; never beyond ``(1 - PROOF_MARGIN)`` of the rest."""
+    rest = (length - twin_jnd) * (1.0 - PROOF_MARGIN)
+    last = _known(last_jnd)
+    return np.where(last < rest, 0.5 * (last + rest), rest)
+
+
+def _pair_points(length, last_1, last_2):
+    """Where to test both halves of an edge of ``length``: each at its last JND (a guess) plus half the slack
+    the two leave (``length / 2`` each without guesses, or when the guesses leave none), summing to
+    ``(1 - PROOF_MARGIN) length``."""
+    a, b = _known(last_1), _known(last_2)
+    total = length * (1.0 - PROOF_MARGIN)
+    slack = total - a - b
+    ok = slack > 0.0
+    return np.where(ok, a + 0.5 * np.where(ok, slack, 0.0), 0.5 * total)
 
 
 class Simplifier:
@@ -320,13 +366,14 @@ class Simplifier:
         jnd = np.empty(u.size)
         for c0 in range(0, u.size, _INITIAL_CHUNK):
             sl = slice(c0, c0 + _INITIAL_CHUNK)
-            jnd[sl] = self.order_jnd.compute(s, u[sl], v[sl])
+            jnd[sl] = self.order_jnd.compute(s, u[sl], v[sl], guess=np.full(u[sl].size, np.inf))  # reach first
             self._report("costs", done=min(c0 + _INITIAL_CHUNK, u.size), total=u.size)
         key = u * np.int64(s.pos.shape[0]) + v
         srt = np.argsort(key)
         twin = srt[np.searchsorted(key[srt], v * np.int64(s.pos.shape[0]) + u)]
         length = np.linalg.norm(s.pos[v] - s.pos[u], axis=1)
         s.he_cost[f, k] = edge_cost(jnd, jnd[twin], length)
+        s.he_jnd[f, k] = jnd  # out of date (he_stamp -1): a guess for the first tests and reach-first tries
 
     def _queue_everything(self) -> None:
         s, q = self.state, self.queue
@@ -354,40 +401,67 @@ class Simplifier:
         while True:
             status = selection.advance(
                 *s.arrays(), s.interior, s.normals0, s.alive, s.stamp, s.he_jnd, s.he_stamp, s.he_cost, s.he_pending,
-                *q.arrays(), self.requests, max_requests, jnd_phase, target, self.counters, self.stats, self.mark,
+                s.he_exact, *q.arrays(), self.requests, max_requests, jnd_phase, target, self.counters, self.stats, self.mark,
                 self.scratch, STALE_PENALTY)
             n_req = int(self.counters[selection.C_REQUESTS])
             if n_req:
-                self._deliver(n_req, stage="costs" if first else "collapses")
+                self._deliver(n_req, stage="costs" if first else "collapses", jnd_phase=jnd_phase)
                 first = False
                 max_requests = self.options.batch_size
                 continue
             return status
 
-    def _deliver(self, n_req: int, *, stage: str) -> None:
+    def _deliver(self, n_req: int, *, stage: str, jnd_phase: bool = True) -> None:
         s, q = self.state, self.queue
         req = self.requests[:n_req]
         f, k = req // 3, req % 3
         u = s.faces[f, k]
         v = s.faces[f, (k + 1) % 3]
-        computed = s.face_alive[f] & (s.he_stamp[f, k] != s.stamp[u]) & s.interior[u] & s.interior[v]
+        computed = (s.face_alive[f] & ((s.he_stamp[f, k] != s.stamp[u]) | ~s.he_exact[f, k]) & s.interior[u]
+                    & s.interior[v])
         values = np.zeros(n_req)
+        exact = np.ones(n_req, dtype=bool)
         idx = np.flatnonzero(computed)
-        chunk = _INITIAL_CHUNK if stage == "costs" else idx.size
-        for c0 in range(0, idx.size, max(chunk, 1)):
-            sel = idx[c0:c0 + chunk]
-            values[sel] = self.jnd.compute(s, u[sel], v[sel])
-            if stage == "costs":
-                self._report("costs", done=c0 + sel.size, total=idx.size)
+        test_at = np.zeros(n_req)
+        if jnd_phase and idx.size:
+            # Edges whose last cost was above 0 are likely visible still: one half is searched (or known),
+            # the other tested at the rest of the edge's length (see the module docstring).
+            g, kg = twin_slots(s.faces, s.vf_start, s.vf_count, s.pool, f[idx], k[idx])
+            ok = g >= 0
+            likely = ok & (s.he_cost[f[idx], k[idx]] > 0.0)
+            slot_of = np.full(3 * s.faces.shape[0], -1, dtype=np.int64)
+            slot_of[req[idx]] = idx
+            tw = np.where(ok, slot_of[np.where(ok, 3 * g + kg, 0)], -1)
+            length = np.linalg.norm(s.pos[v[idx]] - s.pos[u[idx]], axis=1)
+            known = ok & (tw < 0) & (s.he_stamp[g, kg] == s.stamp[v[idx]])  # the twin is current, not requested
+            single = likely & known
+            test_at[idx[single]] = _test_point(length[single], s.he_jnd[g[single], kg[single]],
+                                               s.he_jnd[f[idx[single]], k[idx[single]]])
+            pair = likely & (tw >= 0)  # both halves requested: each tested at its share of the length
+            last_u = s.he_jnd[f[idx], k[idx]]
+            last_t = s.he_jnd[g, kg]
+            test_at[idx[pair]] = _pair_points(length[pair], last_u[pair], last_t[pair])
+        self._compute(idx, u, v, f, k, values, exact, test_at, stage)
         self.counters[selection.C_MARK] += 2
-        selection.deliver(req, n_req, values, computed, s.pos, s.faces, s.face_alive, s.vf_start, s.vf_count, s.pool,
-                          s.interior, s.stamp, s.he_jnd, s.he_stamp, s.he_cost, s.he_pending, *q.arrays(),
-                          self.counters[selection.C_MARK], STALE_PENALTY)
+        selection.deliver(req, n_req, values, computed, exact, s.pos, s.faces, s.face_alive, s.vf_start, s.vf_count,
+                          s.pool, s.interior, s.stamp, s.he_jnd, s.he_stamp, s.he_cost, s.he_pending, s.he_exact,
+                          *q.arrays(), self.counters[selection.C_MARK], STALE_PENALTY)
         self.counters[selection.C_REQUESTS] = 0
         self.batches += 1
         if stage != "costs":
             self._report("collapses", done=int(self.counters[selection.C_COLLAPSES]),
                          total=int(self.topology.n_vertices))
+
+    def _compute(self, idx, u, v, f, k, values, exact, test_at, stage) -> None:
+        """JNDs (or proofs, where ``test_at > 0``) of the requests ``idx`` into ``values`` and ``exact``."""
+        s = self.state
+        chunk = _INITIAL_CHUNK if stage == "costs" else idx.size
+        for c0 in range(0, idx.size, max(chunk, 1)):
+            sel = idx[c0:c0 + chunk]
+            values[sel] = self.jnd.compute(s, u[sel], v[sel], guess=s.he_jnd[f[sel], k[sel]], test_at=test_at[sel])
+            exact[sel] = ~self.jnd.last_proved
+            if stage == "costs":
+                self._report("costs", done=c0 + sel.size, total=idx.size)
 
     def _report(self, stage: str, *, done: int, total: int) -> None:
         if self.progress is not None:
@@ -417,7 +491,7 @@ class Simplifier:
         return SimplificationResult(
             mesh=mesh, vertex_ids=ids, vertices_before=int(self.topology.n_vertices), vertices_after=int(ids.size),
             faces_before=int(self.topology.faces.shape[0]), faces_after=int(mesh.n_faces), collapses=collapses,
-            jnd_queries=self.jnd.queries, jnd_batches=self.batches, stopped=self.stopped,
+            jnd_queries=self.jnd.queries, jnd_batches=self.batches, jnd_proofs=self.jnd.proofs, stopped=self.stopped,
             max_cost=float(self.stats[0]) if collapses else float("nan"), seconds=self._seconds, settings=settings,
         )
 

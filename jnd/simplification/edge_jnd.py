@@ -40,6 +40,15 @@ from .state import MeshState, corner, sorted_faces, twin
 
 #: Distinct values of the kernel's flag bit field (``flag_counts``' length).
 _FLAG_VALUES = 2 * kernel.FLAG_BEHIND_CAMERA
+#: The flag value :func:`_edge_jnds` returns for a half-edge proved visible below its test displacement.
+PROVED_BELOW = -1
+
+#: A guess at least this fraction of the search bound (or an infinite one) first tries to prove the
+#: whole edge invisible in one evaluation (:func:`_edge_jnds`).  (A guess is not used to start the
+#: search nearer the JND: that saved 9 % of the evaluations of the subdivided buste.off's
+#: simplification but moved each JND within the search's band, so that a fresh search of the result
+#: no longer found exactly the costs the run had used.)
+REACH_GUESS_FRACTION = 0.9
 
 _SEARCH_METHODS = {"first-crossing": kernel.METHOD_FIRST_CROSSING, "bisection": kernel.METHOD_BISECTION}
 
@@ -77,7 +86,9 @@ class EdgeJnd:
     Attributes
     ----------
     queries, evaluations : int
-        Half-edge JNDs computed so far and the visibility evaluations their searches used.
+        Half-edge JNDs searched so far and the visibility evaluations used (tests included).
+    tests, proofs : int
+        Half-edges tested at a displacement (``test_at``) and those the test proved visible below it.
     flag_counts : (64,) int64
         How many searches ended with each :mod:`jnd.kernel` flag value (0: found in the band).
     """
@@ -108,29 +119,60 @@ class EdgeJnd:
         self.model_array = np.array(model.as_tuple(), dtype=np.float64)
         self.csf_max = csf_upper_bound(model, display.nyquist_cpd)  # as the Profiler's bound uses it
         self.queries = 0
+        self.tests = 0
+        self.proofs = 0
         self.evaluations = 0
+        self.last_proved = np.zeros(0, dtype=bool)
         self.flag_counts = np.zeros(_FLAG_VALUES, dtype=np.int64)
 
-    def compute(self, state: MeshState, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-        """(q,) float64: the JND of ``src[i]`` displaced towards ``dst[i]`` on the current mesh, model units."""
+    def compute(self, state: MeshState, src: np.ndarray, dst: np.ndarray, guess: np.ndarray | None = None,
+                test_at: np.ndarray | None = None) -> np.ndarray:
+        """(q,) float64: the JND of ``src[i]`` displaced towards ``dst[i]`` on the current mesh, model units.
+
+        With ``test_at`` (q,), model units: where ``test_at[i] > 0``, the visibility at that displacement
+        is evaluated first; if it reaches the threshold, the search's JND is proved to be below it
+        (the first-crossing search proves every displacement up to its JND invisible) and
+        ``test_at[i]`` is returned instead of searching, with ``self.last_proved[i]`` True (a strict
+        upper bound, not the JND; :data:`jnd.simplification.selection` uses it to prove an edge
+        visible).  Otherwise, and where ``test_at[i] <= 0``, the JND is searched (``last_proved``
+        False).
+
+        ``guess`` (q,), model units, optional: an estimate of each JND (a JND of the same half-edge
+        computed before a collapse nearby changed it, or with fewer lights; ``inf``: expected
+        invisible all along the edge).  Where it is at least :data:`REACH_GUESS_FRACTION` of the
+        search bound, the search first tries to prove the whole edge invisible with one bound
+        evaluation (:func:`_edge_jnds`); the JND is the same either way, bit for bit.
+        """
         src = np.asarray(src, dtype=np.int64)
         dst = np.asarray(dst, dtype=np.int64)
         out = np.empty(src.size)
+        self.last_proved = np.zeros(src.size, dtype=bool)
         if src.size == 0:
             return out
         order = np.argsort(src, kind="stable")
         s_src = src[order]
         verts, start = np.unique(s_src, return_index=True)
-        req_ptr = np.append(start, s_src.size).astype(np.int64)
+        end = np.append(start[1:], s_src.size).astype(np.int64)
+        # The vertices in a fixed random order: the parallel loop gives each thread a contiguous share, and
+        # neighbouring indices cost alike (a subdivided mesh's midpoints follow its original vertices).
+        mix = np.random.default_rng(0).permutation(verts.size)
+        verts, req_lo, req_hi = verts[mix], start[mix].astype(np.int64), end[mix]
+        guess = np.zeros(src.size) if guess is None else np.asarray(guess, dtype=np.float64)[order]
+        test = np.zeros(src.size) if test_at is None or self.method != kernel.METHOD_FIRST_CROSSING \
+            else np.asarray(test_at, dtype=np.float64)[order]
         values, flags, evals = _edge_jnds(
-            verts, req_ptr, np.ascontiguousarray(dst[order]), state.pos, state.faces, state.vf_start, state.vf_count,
+            verts, req_lo, req_hi, np.ascontiguousarray(dst[order]), state.pos, state.faces, state.vf_start, state.vf_count,
             state.pool, self.upper_bound, self.reach, self.fixed, self.independent, self.polar_fraction, self.azimuth,
             self.view, self.cam, self.model_array, self.csf_max, self.threshold, self.precision, self.method,
-            MAX_EVALUATIONS, self.first_step_tangent)
+            MAX_EVALUATIONS, self.first_step_tangent, np.ascontiguousarray(guess), np.ascontiguousarray(test))
         out[order] = values
-        self.queries += int(src.size)
+        proved = flags == PROVED_BELOW
+        self.last_proved[order] = proved
+        self.tests += int(np.count_nonzero(test > 0))
+        self.proofs += int(np.count_nonzero(proved))
+        self.queries += int(src.size - np.count_nonzero(proved))
         self.evaluations += int(evals.sum())
-        self.flag_counts += np.bincount(flags, minlength=_FLAG_VALUES)
+        self.flag_counts += np.bincount(flags[~proved], minlength=_FLAG_VALUES)
         return out
 
 
@@ -283,10 +325,28 @@ def _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
 
 
 @numba.njit(parallel=True, cache=True)
-def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_bound, reach, fixed_lights,
+def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool, upper_bound, reach, fixed_lights,
                independent, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, method, max_evals,
-               tangent):
-    """Algorithm 1 for every request ``verts[i] -> dst[r]`` (``r`` in ``req_ptr[i]:req_ptr[i+1]``).
+               tangent, guess, test_at):
+    """Algorithm 1 for every request ``verts[i] -> dst[r]`` (``r`` in ``req_lo[i]:req_hi[i]``), with the
+    reach-first try where ``guess[r] >= REACH_GUESS_FRACTION * upper`` and the test where ``test_at[r] > 0``
+    (:meth:`EdgeJnd.compute`).
+
+    The reach-first try: one bound evaluation over ``[0, upper]``; when it proves the whole interval
+    below the *lower* edge of the visibility band (``bmax < x(th - precision)``), no displacement in it
+    is visible or even within the band, so the first-crossing search would prove its way to ``upper``
+    and return it, and ``upper`` is returned at once (the same JND, ``FLAG_AT_BOUND``, one evaluation).
+    Otherwise the search runs as without the try (the state at ``d = 0`` is untouched), one evaluation
+    dearer.  (Measured, every edge of the first mesh, the same JNDs bit for bit: 8 lights, buste.off
+    subdivided once 3.49 -> 3.32 evaluations per JND, the 250k mesh of ``benchmarks/bench_simplify.py``
+    4.79 -> 4.00; 64 lights 4.18 -> 4.01 and 5.34 -> 4.56.)
+
+    The test (``test_at[r] > 0``, :meth:`EdgeJnd.compute`): beyond the bound the JND is below it
+    already (no evaluation); otherwise the exact visibility at ``test_at[r]``: reaching the threshold
+    ratio ``x(th)``, no proof of the search can cover that displacement (a proved interval's bound is
+    below ``x(th) (1 - CERT_MARGIN)``), so the search's JND is below it; the flag is then
+    :data:`PROVED_BELOW` and the value ``test_at[r]``.  Otherwise the search runs (the state at
+    ``d = 0`` is untouched), one evaluation dearer.
 
     Returns ``(jnd, flags, evaluations)`` per request.
     """
@@ -298,6 +358,9 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
     cos_az = np.cos(azimuth)
     sin_az = np.sin(azimuth)
     fixed_t = np.ascontiguousarray(fixed_lights.T)
+    x_cert = kernel._ratio_at(th, model[7]) * (1.0 - kernel.CERT_MARGIN)  # as kernel._first_crossing
+    x_acc = kernel._ratio_at(th - precision, model[7])
+    x_t = kernel._ratio_at(th, model[7])
     for i in numba.prange(verts.shape[0]):
         u = verts[i]
         fs = sorted_faces(vf_start, vf_count, pool, u)
@@ -308,7 +371,7 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
         pairs, roles, na0, nb0, sens0 = _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
         dirs = np.empty((1, 3))
         if pairs.shape[0] == 0:
-            for r in range(req_ptr[i], req_ptr[i + 1]):
+            for r in range(req_lo[i], req_hi[i]):
                 length = _norm(pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2])
                 out[r] = min(upper_bound, reach * length)  # no pair: invisible up to the bound, as kernel.search
                 flags[r] = kernel.FLAG_NO_PAIRS | kernel.FLAG_AT_BOUND
@@ -321,16 +384,40 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
         m = pairs.shape[0]
         local = np.arange(m)
         qs = kernel._alloc(m, nl, 1)
-        for r in range(req_ptr[i], req_ptr[i + 1]):
+        for r in range(req_lo[i], req_hi[i]):
             g0, g1, g2 = pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2]
             length = _norm(g0, g1, g2)
             dirs[0, 0], dirs[0, 1], dirs[0, 2] = g0 / length, g1 / length, g2 / length  # as field_directions
             upper = min(upper_bound, reach * length)  # cost.edge_search_bound
+            if test_at[r] > upper:  # the JND is at most the bound
+                out[r] = test_at[r]
+                flags[r] = PROVED_BELOW
+                continue
             # the state at d = 0 (the search moves its scratch on): prepared per request, as kernel.search per query
             if kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view, cam, qs) == 0:
                 out[r] = upper  # no pair counts under any light: invisible up to the bound, as kernel.search
                 flags[r] = kernel.FLAG_AT_BOUND
                 continue
+            extra = 0
+            if test_at[r] > 0.0:
+                x_test, _, _ = kernel._evaluate(kernel._VALUE, 0, 0.0, test_at[r], pos[u], dirs, m, qs, lights, view,
+                                                cam, model, csf_max, x_cert)
+                if x_test >= x_t:
+                    out[r] = test_at[r]
+                    flags[r] = PROVED_BELOW
+                    evals[r] = 1
+                    continue
+                extra = 1
+            g = guess[r]
+            if method == kernel.METHOD_FIRST_CROSSING and g >= REACH_GUESS_FRACTION * upper:
+                _, fail, bmax = kernel._evaluate(kernel._BOUND, 0, 0.0, upper, pos[u], dirs, m, qs, lights, view, cam,
+                                                 model, csf_max, x_cert)
+                if not fail and bmax < x_acc:
+                    out[r] = upper
+                    flags[r] = kernel.FLAG_AT_BOUND
+                    evals[r] = extra + 1
+                    continue
+                extra += 1
             if method == kernel.METHOD_BISECTION:
                 d, p, flag, ne = kernel._bisection(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
                                                    precision, upper, max_evals)
@@ -341,5 +428,5 @@ def _edge_jnds(verts, req_ptr, dst, pos, faces, vf_start, vf_count, pool, upper_
                                                         kernel._first_step(qs, m, upper, dirs, tangent))
             out[r] = d
             flags[r] = flag
-            evals[r] = ne
+            evals[r] = ne + extra
     return out, flags, evals

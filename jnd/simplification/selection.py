@@ -7,7 +7,10 @@ its new cost.  An edge with current JNDs is collapsed when its cost is still the
 queue, the cost is ``<= 0`` (or a target vertex count is being reached), and the collapse is valid;
 otherwise it is set aside until a collapse nearby queues it again.  So every collapse is made with
 the JNDs of the mesh as it is at that moment, and the run stops only when no edge with current
-JNDs and cost ``<= 0`` can be collapsed.
+JNDs and cost ``<= 0`` can be collapsed.  A half-edge may hold, instead of its JND, a displacement
+shown visible (:attr:`.state.MeshState.he_exact`): the JND is below it, so while the two halves sum
+to less than the edge's length the cost is proved above 0 and the edge is set aside as visible
+without its JNDs; when they do not, or past the JND stop, the bounded halves are requested.
 
 A collapse of ``(a, b)`` to ``p`` is valid when (1) both endpoints are interior, so every boundary
 loop is kept exactly; (2) the edge has two faces and the link condition holds (Dey et al. 1999,
@@ -141,7 +144,7 @@ def valid_collapse(a, b, p, faces, vf_start, vf_count, pool, pos, normals0, mark
 
 @numba.njit(cache=True)
 def advance(pos, faces, face_alive, vf_start, vf_count, pool, pool_end,
-            interior, normals0, alive, stamp, he_jnd, he_stamp, he_cost, he_pending,
+            interior, normals0, alive, stamp, he_jnd, he_stamp, he_cost, he_pending, he_exact,
             keys, slots, versions, size, slot_version, push_mark, queued,
             requests, max_requests, jnd_phase, target, counters, stats, mark, scratch, penalty):
     """Collapse edges cheapest first until JNDs are needed, the queue is empty or ``target`` vertices remain.
@@ -184,6 +187,15 @@ def advance(pos, faces, face_alive, vf_start, vf_count, pool, pool_end,
             continue
         fresh_u = he_stamp[f, k] == stamp[u]
         fresh_v = he_stamp[g, kg] == stamp[v]
+        if fresh_u and fresh_v and not (he_exact[f, k] and he_exact[g, kg]):
+            # a half is an upper bound of its JND (a test showed that displacement visible): the cost is above
+            bound = 1.0 - (he_jnd[f, k] + he_jnd[g, kg]) / _length(pos, u, v)
+            he_cost[f, k] = bound
+            he_cost[g, kg] = bound
+            if jnd_phase and bound > 0.0:
+                continue  # proved visible: set aside until a collapse nearby changes it
+            fresh_u = he_exact[f, k]  # not proved (or exact costs needed past the stop): search the bounded halves
+            fresh_v = he_exact[g, kg]
         if not (fresh_u and fresh_v):
             if not fresh_u and he_pending[f, k] < 0:
                 he_pending[f, k] = 1
@@ -240,15 +252,16 @@ def queue_all(faces, face_alive, vf_start, vf_count, pool, interior, he_cost,
 
 
 @numba.njit(cache=True)
-def deliver(requests, n_requests, values, computed, pos, faces, face_alive, vf_start, vf_count, pool, interior,
-            stamp, he_jnd, he_stamp, he_cost, he_pending, keys, slots, versions, size, slot_version, push_mark, queued,
-            mark_id, penalty):
+def deliver(requests, n_requests, values, computed, exact, pos, faces, face_alive, vf_start, vf_count, pool,
+            interior, stamp, he_jnd, he_stamp, he_cost, he_pending, he_exact, keys, slots, versions, size, slot_version,
+            push_mark, queued, mark_id, penalty):
     """Store the JNDs computed for ``requests[:n_requests]`` and queue their edges again.
 
     ``computed[i]`` is False for a request that was not computed (its face died, or its JND was
     current again); ``values[i]`` is the JND of the slot's start along the slot, on the mesh as it
-    is now.  An edge whose two JNDs are now current is queued at its new cost (Eq. 15), any other
-    at its last cost.
+    is now, or where ``exact[i]`` is False a displacement shown visible (an upper bound of it).  An
+    edge whose two halves are now current is queued at its new cost (Eq. 15; with a bound, a lower
+    bound of the cost, which :func:`advance` checks), any other at its last cost.
     """
     for i in range(n_requests):
         slot = requests[i]
@@ -258,6 +271,7 @@ def deliver(requests, n_requests, values, computed, pos, faces, face_alive, vf_s
         if computed[i]:
             he_jnd[f, k] = values[i]
             he_stamp[f, k] = stamp[faces[f, k]]
+            he_exact[f, k] = exact[i]
     for i in range(n_requests):
         slot = requests[i]
         f = slot // 3
@@ -279,7 +293,7 @@ def deliver(requests, n_requests, values, computed, pos, faces, face_alive, vf_s
         push_mark[canonical] = mark_id
         key = he_cost[f, k] + penalty
         if he_stamp[f, k] == stamp[u] and he_stamp[g, kg] == stamp[v]:
-            cost = 1.0 - (he_jnd[f, k] + he_jnd[g, kg]) / _length(pos, u, v)  # Eq. (15)
+            cost = 1.0 - (he_jnd[f, k] + he_jnd[g, kg]) / _length(pos, u, v)  # Eq. (15) (or below it)
             he_cost[f, k] = cost
             he_cost[g, kg] = cost
             key = cost

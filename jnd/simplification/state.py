@@ -10,8 +10,9 @@ here.
 
 Half-edges are face slots: slot ``(f, k)`` runs from ``faces[f, k]`` to ``faces[f, (k + 1) % 3]``.
 An undirected edge is *canonical* in the slot whose start has the lower index; its other slot is
-its *twin*.  Per slot the state keeps the JND of the slot's start along the slot (towards its end),
-the vertex stamp it was computed at, and the last cost of the edge.
+its *twin*.  Per slot the state keeps the JND of the slot's start along the slot (towards its end), or an upper
+bound of it that proves the edge visible, the vertex stamp it was computed at, and the last cost of
+the edge.
 """
 
 from __future__ import annotations
@@ -54,6 +55,10 @@ class MeshState:
         Last cost (Eq. 15) computed for the slot's edge (stored on both slots of the edge).
     he_pending : (m, 3) int64
         1 while the slot's JND is requested and not yet delivered, -1 otherwise.
+    he_exact : (m, 3) bool
+        True: ``he_jnd`` is the search's JND.  False (a current stamp): ``he_jnd`` is a displacement
+        shown visible, so the JND is below it (:meth:`.edge_jnd.EdgeJnd.compute`'s ``test_at``); it
+        proves the edge visible while ``1 - (he_jnd + he_jnd of the twin) / L > 0``.
     """
 
     pos: np.ndarray
@@ -71,6 +76,7 @@ class MeshState:
     he_stamp: np.ndarray
     he_cost: np.ndarray
     he_pending: np.ndarray
+    he_exact: np.ndarray
 
     @classmethod
     def from_topology(cls, topology: Topology, interior: np.ndarray) -> "MeshState":
@@ -92,6 +98,7 @@ class MeshState:
             normals0=np.ascontiguousarray(topology.vertex_normals, dtype=np.float64), alive=alive,
             stamp=np.zeros(n, dtype=np.int64), he_jnd=np.full((m, 3), np.nan), he_stamp=np.full((m, 3), -1, np.int64),
             he_cost=np.full((m, 3), np.inf), he_pending=np.full((m, 3), -1, np.int64),
+            he_exact=np.ones((m, 3), dtype=bool),
         )
 
     @property
@@ -175,3 +182,13 @@ def compact_pool(vf_start, vf_count, pool, pool_end, alive):
         w += vf_count[v]
     pool[:w] = tmp[:w]
     pool_end[0] = w
+
+
+@numba.njit(cache=True)
+def twin_slots(faces, vf_start, vf_count, pool, f, k):
+    """:func:`twin` of each slot ``(f[i], k[i])``: ``(g, kg)`` arrays, -1 on a boundary."""
+    g = np.empty(f.shape[0], dtype=np.int64)
+    kg = np.empty(f.shape[0], dtype=np.int64)
+    for i in range(f.shape[0]):
+        g[i], kg[i] = twin(faces, vf_start, vf_count, pool, f[i], k[i])
+    return g, kg
