@@ -316,6 +316,7 @@ class Simplifier:
         self.queue = EdgeQueue.for_faces(topo.faces.shape[0])
         n, m = topo.positions.shape[0], topo.faces.shape[0]
         self.requests = np.empty(3 * m, dtype=np.int64)
+        self.slot_of = np.full(3 * m, -1, dtype=np.int64)  # request index of a slot, within one delivery
         self.counters = np.zeros(4, dtype=np.int64)
         self.counters[selection.C_ALIVE] = self.state.n_alive
         self.stats = np.array([-np.inf])
@@ -424,14 +425,15 @@ class Simplifier:
         idx = np.flatnonzero(computed)
         test_at = np.zeros(n_req)
         if jnd_phase and idx.size:
-            # Edges whose last cost was above 0 are likely visible still: one half is searched (or known),
-            # the other tested at the rest of the edge's length (see the module docstring).
+            # Edges whose last cost was above 0 are likely visible still: their out-of-date halves are tested
+            # instead of searched (see the module docstring).
             g, kg = twin_slots(s.faces, s.vf_start, s.vf_count, s.pool, f[idx], k[idx])
             ok = g >= 0
             likely = ok & (s.he_cost[f[idx], k[idx]] > 0.0)
-            slot_of = np.full(3 * s.faces.shape[0], -1, dtype=np.int64)
+            slot_of = self.slot_of  # -1 everywhere between calls
             slot_of[req[idx]] = idx
             tw = np.where(ok, slot_of[np.where(ok, 3 * g + kg, 0)], -1)
+            slot_of[req[idx]] = -1
             length = np.linalg.norm(s.pos[v[idx]] - s.pos[u[idx]], axis=1)
             known = ok & (tw < 0) & (s.he_stamp[g, kg] == s.stamp[v[idx]])  # the twin is current, not requested
             single = likely & known
