@@ -128,13 +128,15 @@ _BOUND = 2  # ... and the bound over [d0, d1] from the state at d0, and the stat
 _csf = numba.njit(cache=True)(perception.csf_formula)
 
 
+_masking_of_power = numba.njit(cache=True)(perception.masking_of_power)
+
+
 @numba.njit(cache=True)
 def _masking(c_norm, k1, k2, s, b):
-    """Eq. (7), :func:`jnd.perception.masking_formula`'s numbers, without the power ``x**s`` when ``s == 1``
-    (the paper's fit): ``pow(x, 1.0)`` is ``x`` exactly, and the pow it saves was a third of the search's
+    """Eq. (7), :func:`jnd.perception.masking_formula`, without the power ``x**s`` when ``s == 1`` (the paper's
+    fit): ``pow(x, 1.0)`` is ``x`` exactly, and the pow it saves was a third of the search's
     (``tests/test_jnd_kernel.py`` compares the two bit for bit)."""
-    x = k2 * c_norm if s == 1.0 else (k2 * c_norm) ** s
-    return (1.0 + (k1 * x) ** b) ** (1.0 / b)
+    return _masking_of_power(k2 * c_norm if s == 1.0 else (k2 * c_norm) ** s, k1, b)
 
 
 @numba.njit(cache=True, inline="always")

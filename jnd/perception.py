@@ -27,7 +27,13 @@ def csf_formula(f_cpd, a, f0, p):
 
 def masking_formula(c_norm, k1, k2, s, b):
     """Eq. (7), Daly: ``masking(c~) = (1 + (k1 * (k2 * c~)**s)**b)**(1/b)``; ``c~`` is CSF-normalised contrast."""
-    return (1.0 + (k1 * (k2 * c_norm) ** s) ** b) ** (1.0 / b)
+    return masking_of_power((k2 * c_norm) ** s, k1, b)
+
+
+def masking_of_power(x_s, k1, b):
+    """Eq. (7) from its inner power ``x_s = (k2 * c~)**s``: ``(1 + (k1 * x_s)**b)**(1/b)`` (the compiled kernel
+    computes ``x_s`` without a power at ``s = 1``, :func:`jnd.kernel._masking`)."""
+    return (1.0 + (k1 * x_s) ** b) ** (1.0 / b)
 
 
 def threshold_formula(contrast, f_cpd, a, f0, p, k1, k2, s, b):

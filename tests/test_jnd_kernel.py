@@ -8,8 +8,13 @@ import pytest
 from jnd import kernel, perception
 from jnd._numba import numba
 
-# The formula as the kernel compiled it before it skipped x**s at s = 1.
-_masking_as_written = numba.njit(perception.masking_formula)
+# Eq. (7) compiled as jnd.perception writes it (the kernel compiled it so before it skipped x**s at s = 1).
+_masking_of_power = numba.njit(perception.masking_of_power)
+
+
+@numba.njit
+def _masking_as_written(c_norm, k1, k2, s, b):
+    return _masking_of_power((k2 * c_norm) ** s, k1, b)
 
 
 @pytest.mark.parametrize("s", [1.0, 0.8, 1.3])

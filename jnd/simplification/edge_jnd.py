@@ -358,9 +358,9 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
     cos_az = np.cos(azimuth)
     sin_az = np.sin(azimuth)
     fixed_t = np.ascontiguousarray(fixed_lights.T)
-    x_cert = kernel._ratio_at(th, model[7]) * (1.0 - kernel.CERT_MARGIN)  # as kernel._first_crossing
-    x_acc = kernel._ratio_at(th - precision, model[7])
     x_t = kernel._ratio_at(th, model[7])
+    x_cert = x_t * (1.0 - kernel.CERT_MARGIN)  # as kernel._first_crossing
+    x_acc = kernel._ratio_at(th - precision, model[7])
     for i in numba.prange(verts.shape[0]):
         u = verts[i]
         fs = sorted_faces(vf_start, vf_count, pool, u)

@@ -188,7 +188,8 @@ def advance(pos, faces, face_alive, vf_start, vf_count, pool, pool_end,
         fresh_u = he_stamp[f, k] == stamp[u]
         fresh_v = he_stamp[g, kg] == stamp[v]
         if fresh_u and fresh_v and not (he_exact[f, k] and he_exact[g, kg]):
-            # a half is an upper bound of its JND (a test showed that displacement visible): the cost is above
+            # a half holds an upper bound of its JND (a test showed that displacement visible), so the
+            # edge's cost is above this bound
             bound = 1.0 - (he_jnd[f, k] + he_jnd[g, kg]) / _length(pos, u, v)
             he_cost[f, k] = bound
             he_cost[g, kg] = bound
