@@ -1,4 +1,5 @@
-"""numba, with its CPU target started without importing ``scipy.linalg`` (every jnd module that compiles
+"""numba, started for jndlab: cached functions load without numba's whole CPU target, and the target, when
+a compilation needs it, starts without importing ``scipy.linalg`` (every jnd module that compiles
 code imports numba from here: ``from ._numba import numba``).
 
 The first compiled call of a process starts numba's CPU target, which imports
@@ -9,12 +10,24 @@ on the profile's path imports scipy).  Its only use is to choose, inside numba, 
 plain loop for ``np.correlate`` / ``np.convolve`` (``arraymath._HAVE_BLAS``); jndlab's compiled code
 calls neither (nor ``np.dot``, which asks for BLAS again when it is compiled, and then finds it).
 
-So the target is started here, once, with that one module hidden from the import system
+So the target's first refresh runs with that one module hidden from the import system
 (``sys.modules[name] = None`` makes ``import name`` fail at once, without importing its parents), and
 the entry is removed straight after: ``scipy.linalg`` imports normally later in the process.  When
 ``scipy.linalg`` or the target is already loaded, this changes nothing.
-``tests/test_jnd_numba_start.py`` checks the three claims: a profile process never imports
-``scipy.linalg``; it still imports and works afterwards; ``np.dot`` still compiles.
+
+**Loading from the cache without starting the whole target.**  That refresh imports and installs
+every one of numba's typing and lowering registries (``numba.cpython.*``, ``numba.np.*``, the typed
+containers, ...): 0.35-0.5 s of every process, measured on ``jndlab profile horse.ply`` (whole process
+1.6-2.3 s -> 1.3-1.9 s, alternated runs).  A compilation needs them; loading a compiled function
+from numba's cache does not: it unpickles the object code, links it and builds the entry point, and
+needs only numba's runtime (NRT, the memory manager of arrays) started.  numba's
+``Cache.load_overload`` refreshes the whole context anyway ("to ensure it is initialized"); here it
+starts only the runtime and loads.  A signature the cache lacks compiles as before, and numba's
+compiler then refreshes the context itself (with ``scipy.linalg.cython_blas`` hidden, as above).
+This replaces a method of numba's ``Cache`` (as numba 0.68 has it); if numba's
+internals differ, nothing is replaced and every process starts the whole target, as numba does.
+``tests/test_jnd_numba_start.py`` checks that a profile process loads every function without the
+registries and gives the same JNDs as one that starts the whole target.
 
 **Waiting threads.**  numba's parallel loops run on GNU OpenMP (``libgomp``), whose idle threads
 spin for ``GOMP_SPINCOUNT`` = 300,000 iterations after every parallel call before they sleep.
@@ -45,20 +58,46 @@ if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
 _HIDDEN = "scipy.linalg.cython_blas"
 
 
-def _start_cpu_target() -> None:
-    from numba.core.registry import cpu_target
-
+def _refresh_hiding_blas(context) -> None:
+    """The target context's first whole refresh, with ``scipy.linalg.cython_blas`` hidden (see above)."""
+    del context.refresh  # later calls go to numba's own method
     if _HIDDEN in sys.modules or "numba.np.arraymath" in sys.modules:
-        cpu_target.target_context.refresh()
+        context.refresh()
         return
     sys.modules[_HIDDEN] = None
     try:
-        cpu_target.target_context.refresh()  # loads every registry, arraymath among them
+        context.refresh()  # loads every registry, arraymath among them
     finally:
         if sys.modules.get(_HIDDEN, False) is None:
             del sys.modules[_HIDDEN]
 
 
-_start_cpu_target()
+def _load_overload(self, sig, target_context):
+    """numba's ``Cache.load_overload`` with only the runtime started instead of the whole target."""
+    from numba.core.runtime import rtsys
+
+    rtsys.initialize(target_context)  # returns at once after the first time
+    with self._guard_against_spurious_io_errors():
+        return self._load_overload(sig, target_context)
+
+
+def _install() -> bool:
+    """Hook the first refresh and the cache's loading; False (nothing changed) if numba differs."""
+    from numba.core import caching
+    from numba.core.registry import cpu_target
+    from numba.core.runtime import rtsys
+
+    context = cpu_target.target_context
+    cache = getattr(caching, "Cache", None)
+    if not (callable(getattr(cache, "_load_overload", None)) and hasattr(cache, "_guard_against_spurious_io_errors")
+            and callable(getattr(rtsys, "initialize", None)) and "refresh" not in vars(context)):
+        return False
+    context.refresh = lambda: _refresh_hiding_blas(context)
+    cache.load_overload = _load_overload
+    return True
+
+
+#: True when cached functions load without the whole target (see above).
+LAZY_TARGET = _install()
 
 __all__ = ["numba"]

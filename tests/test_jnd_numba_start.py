@@ -1,5 +1,6 @@
-"""jnd/_numba.py starts numba's CPU target without importing scipy.linalg (0.25 s and 13 MiB of every
-process that touches a mesh), and leaves scipy.linalg and numba's BLAS functions working."""
+"""jnd/_numba.py loads cached functions without starting numba's whole CPU target (0.35-0.5 s of every
+process), starts that target, when a compilation needs it, without importing scipy.linalg (0.25 s and
+13 MiB), and leaves scipy.linalg and numba's BLAS functions working."""
 
 from __future__ import annotations
 
@@ -7,22 +8,35 @@ import json
 import subprocess
 import sys
 
-# A fresh process: pytest's own process has long imported scipy (the hiding would not apply).
+# A fresh process: pytest's own process has long imported scipy and started numba's target. With
+# "whole" as its second argument, the child starts numba's whole target first, as numba itself would.
 CHILD = r"""
-import json, sys
+import hashlib, json, sys
 import numpy as np
+if sys.argv[2] == "whole":
+    import numba
+    from numba.core.registry import cpu_target
+    cpu_target.target_context.refresh()
+from jnd._numba import LAZY_TARGET, numba
 from jnd.mesh import load_mesh
 from jnd.profiler import Profiler
+from jnd.warmup import cache_misses
 mesh = load_mesh(sys.argv[1])
-jnd_front = Profiler(mesh).thresholds(light="front").jnd
-out = {"scipy_linalg_after_profile": "scipy.linalg" in sys.modules,
-       "arraymath_loaded": "numba.np.arraymath" in sys.modules,
+profiler = Profiler(mesh)
+jnd_front = profiler.thresholds(light="front").jnd
+jnd_lights = profiler.thresholds(light="independent", n_lights=8).jnd
+out = {"lazy": LAZY_TARGET, "misses": sum(cache_misses().values()),
+       "arraymath_after_profile": "numba.np.arraymath" in sys.modules,
+       "jnd_sha": hashlib.sha256(jnd_front.tobytes() + jnd_lights.tobytes()).hexdigest(),
        "median_jnd": float(np.nanmedian(jnd_front))}
+add_one = numba.njit(lambda x: x + 1.0)  # not in any cache: numba compiles it, which needs the whole target
+out["compiled"] = add_one(1.0)
+out["arraymath_after_compile"] = "numba.np.arraymath" in sys.modules
+out["scipy_linalg_after_compile"] = "scipy.linalg" in sys.modules
 import scipy.linalg
 from scipy.linalg import cython_blas
 out["scipy_solve"] = scipy.linalg.solve(np.array([[2.0, 0.0], [0.0, 4.0]]), np.array([2.0, 2.0])).tolist()
 out["cython_blas"] = hasattr(cython_blas, "__pyx_capi__")
-from jnd._numba import numba
 dot = numba.njit(lambda a, b: np.dot(a, b))
 a = np.arange(12.0).reshape(3, 4)
 out["dot_matches_numpy"] = bool(np.array_equal(dot(a, a.T), a @ a.T))
@@ -30,14 +44,29 @@ print(json.dumps(out))
 """
 
 
-def test_a_profile_process_never_imports_scipy_linalg_and_it_still_works_after(mesh_path):
-    res = subprocess.run([sys.executable, "-c", CHILD, str(mesh_path("buste.off"))], capture_output=True,
-                         text=True, timeout=300)
+def _child(mesh, start):
+    res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), start], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
-    out = json.loads(res.stdout.strip().splitlines()[-1])
-    assert out["arraymath_loaded"]  # the target was started (the profile ran compiled code)...
-    assert not out["scipy_linalg_after_profile"]  # ...without scipy.linalg
-    assert out["median_jnd"] > 0.0
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_cached_functions_load_without_the_whole_target_and_give_the_same_jnds(mesh_path):
+    lazy = _child(mesh_path("buste.off"), "lazy")
+    whole = _child(mesh_path("buste.off"), "whole")
+    assert lazy["lazy"] and whole["lazy"]
+    # make install warms the cache (python -m jnd.warmup): every signature loads from it
+    assert lazy["misses"] == 0, "numba compiled signatures: run python -m jnd.warmup after editing compiled code"
+    assert not lazy["arraymath_after_profile"]  # the profile ran compiled code without numba's registries
+    assert whole["arraymath_after_profile"]
+    assert lazy["jnd_sha"] == whole["jnd_sha"]  # fixed and 8-light JNDs bit for bit the same
+    assert lazy["median_jnd"] > 0.0
+
+
+def test_a_compilation_starts_the_target_without_scipy_linalg_and_it_still_works_after(mesh_path):
+    out = _child(mesh_path("buste.off"), "lazy")
+    assert out["compiled"] == 2.0
+    assert out["arraymath_after_compile"]  # the compilation started the whole target...
+    assert not out["scipy_linalg_after_compile"]  # ...without scipy.linalg
     # diag(2, 4) x = (2, 2)  ->  x = (1, 0.5)
     assert out["scipy_solve"] == [1.0, 0.5]
     assert out["cython_blas"]
