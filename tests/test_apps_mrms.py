@@ -76,6 +76,30 @@ def test_sampling_is_stratified_by_area(rng):
     assert np.all(np.abs(pts[:, 2]) == 0) and pts[:, :2].min() >= 0 and pts[:, :2].max() <= 1
 
 
+def test_the_compiled_sampler_gives_the_numpy_formulas_points_bit_for_bit(mesh_path):
+    # The module docstring's rule written in numpy, as sample_surface computed it before it was compiled:
+    # face f's k-th sample is R2 point k from the face's random offset, through the sqrt map.
+    from jnd.mrms import _R2_STEP
+
+    mesh = load_mesh(mesh_path("bimba.off"))
+    pts, face = sample_surface(mesh, 50_000, np.random.default_rng(7))
+    rng = np.random.default_rng(7)
+    area = face_areas(mesh)
+    extra, offset = rng.random(mesh.n_faces), rng.random((mesh.n_faces, 2))
+    expected = 50_000 * area / area.sum()
+    count = (np.floor(expected) + (extra < expected - np.floor(expected))).astype(np.int64)
+    ref_face = np.repeat(np.arange(mesh.n_faces), count)
+    k = np.arange(ref_face.size) - np.repeat(np.cumsum(count) - count, count)
+    r = np.mod(offset[ref_face] + k[:, None] * _R2_STEP[None, :], 1.0)
+    r1, r2 = np.sqrt(r[:, 0]), r[:, 1]
+    corner = mesh.faces[ref_face]
+    ref = (1.0 - r1)[:, None] * mesh.vertices[corner[:, 0]]
+    ref += (r1 * (1.0 - r2))[:, None] * mesh.vertices[corner[:, 1]]
+    ref += (r1 * r2)[:, None] * mesh.vertices[corner[:, 2]]
+    assert np.array_equal(face, ref_face)
+    assert np.array_equal(pts, ref)
+
+
 def test_mrms_of_a_mesh_with_itself_is_zero(mesh_path):
     mesh = load_mesh(mesh_path("bimba.off"))
     r = mrms(mesh, mesh, n_samples=20_000)
