@@ -156,9 +156,10 @@ def bench_mrms_issue16(tmp: Path) -> None:
 def bench_match_issue16(tmp: Path) -> None:
     print("noise --match-mrms, bimba.off, level 1 (Profiler, JND noise, uniform and roughness matched), whole process")
     for light in ("independent", "front", "top-left"):
-        dt = _jndlab("noise", MESHES / "bimba.off", "--level", "1", "--match-mrms", "--light", light,
-                     "-o", tmp / f"match-{light}.ply", "--overwrite")
-        _row(f"jndlab noise bimba.off --level 1 --match-mrms --light {light}", dt, 5.0)
+        runs = [_jndlab("noise", MESHES / "bimba.off", "--level", "1", "--match-mrms", "--light", light,
+                        "-o", tmp / f"match-{light}.ply", "--overwrite") for _ in range(3)]
+        _row(f"jndlab noise bimba.off --level 1 --match-mrms --light {light} (best of 3; runs "
+             f"{' '.join(f'{x:.2f}' for x in runs)} s)", min(runs), 5.0)
 
 
 def bench_validation_stimuli(tmp: Path) -> None:

@@ -11,7 +11,10 @@ Each case runs in a fresh Python process so that its peak resident memory is its
 built and the compiled code loaded (a small simplification first) before the clock starts.  The
 wall-clock time is measured on whatever else the machine is running: the load average is printed
 beside it, and so is the process's CPU time (all threads; numba's OpenMP threads spin for a while
-after each parallel call, so with ``NUMBA_NUM_THREADS=1`` it is the work itself).  Also printed, without budgets: ``bimba.off`` and ``horse.ply`` to their JND stops, with
+after each parallel call, so with ``NUMBA_NUM_THREADS=1`` it is the work itself).  The budgeted cases
+run several times in their process (3 and 2; the result is the same mesh every time) and the fastest
+run is compared with the budget, every run printed: this machine's speed drifts by up to 1.5x within
+minutes, and other work only ever slows a run down.  Also printed, without budgets: ``bimba.off`` and ``horse.ply`` to their JND stops, with
 Eq. (19)'s score against the original and that of MeshLab's quadric collapse at the same size.
 """
 
@@ -29,11 +32,11 @@ MESHES = Path(os.environ.get("JNDLAB_MESHES", Path(__file__).resolve().parents[2
 MIB_BUDGET = 2048
 
 CASES = [
-    # (label, builder, budget seconds)
-    ("buste.off subdivided once", "buste_subdivided", 10.0),
-    ("horse.ply subdivided, split to 250k, perturbed 1 %", "horse_250k", 60.0),
-    ("bimba.off", "bimba", None),
-    ("horse.ply", "horse", None),
+    # (label, builder, budget seconds, runs)
+    ("buste.off subdivided once", "buste_subdivided", 10.0, 3),
+    ("horse.ply subdivided, split to 250k, perturbed 1 %", "horse_250k", 60.0, 2),
+    ("bimba.off", "bimba", None, 1),
+    ("horse.ply", "horse", None, 1),
 ]
 
 CHILD = PEAK_MIB_SOURCE + r"""
@@ -43,7 +46,7 @@ from jnd.mesh import Mesh, load_mesh
 from jnd.simplification import manifold_report, simplify
 from jnd.simplification.dense import midpoint_subdivision, perturb_along_normals, split_longest_edges
 
-meshes, builder = sys.argv[1], sys.argv[2]
+meshes, builder, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])
 n_original = None
 if builder == "buste_subdivided":
     original = load_mesh(os.path.join(meshes, "buste.off"))
@@ -61,10 +64,16 @@ a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), i
 simplify(Mesh(np.stack([x.ravel(), y.ravel(), 0.01 * np.sin(7 * x.ravel())], 1),
               np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])))
 cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])  # noqa: E731
-t, c = time.perf_counter(), cpu()
-r = simplify(mesh)
-seconds, cpu_s = time.perf_counter() - t, cpu() - c
+timed = []
+for _ in range(runs):
+    r = None  # the last run's result released first: the peak is that of one run
+    t, c = time.perf_counter(), cpu()
+    r = simplify(mesh)
+    timed.append((time.perf_counter() - t, cpu() - c, r.vertices_after))
+assert len({v for _, _, v in timed}) == 1, timed  # deterministic: every run the same mesh
+seconds, cpu_s, _ = min(timed)
 out = {"vertices_before": r.vertices_before, "vertices_after": r.vertices_after, "seconds": seconds, "cpu_s": cpu_s,
+       "runs_s": [w for w, _, _ in timed],
        "peak_mib": peak_mib(), "reduction": r.reduction,
        "stopped": r.stopped, "jnd_queries": r.jnd_queries, "jnd_proofs": r.jnd_proofs, "collapses": r.collapses,
        "valid_manifold": manifold_report(r.mesh)["valid_manifold"],
@@ -87,8 +96,9 @@ def main() -> None:
         print(f"meshes folder {MESHES} not found (set JNDLAB_MESHES)")
         return
     print(f"{'case':52s} {'vertices':>19s} {'seconds':>8s} {'peak MiB':>8s} {'fewer':>6s}  budget")
-    for label, builder, budget in CASES:
-        proc = subprocess.run([sys.executable, "-c", CHILD, str(MESHES), builder], capture_output=True, text=True)
+    for label, builder, budget, runs in CASES:
+        proc = subprocess.run([sys.executable, "-c", CHILD, str(MESHES), builder, str(runs)], capture_output=True,
+                              text=True)
         if proc.returncode != 0:
             print(f"{label:52s} FAILED: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
             continue
@@ -101,7 +111,7 @@ def main() -> None:
             verdict = f"<= {budget:g} s, <= {MIB_BUDGET} MiB: {'PASS' if ok else 'FAIL'}"
         print(f"{label:52s} {verts:>19s} {r['seconds']:8.1f} {r['peak_mib']:8.0f} {100 * r['reduction']:5.1f}%  "
               f"{verdict}  [load {r['load']:.1f}]", flush=True)
-        extra = [f"CPU {r['cpu_s']:.1f} s", f"stopped: {r['stopped']}", f"{r['collapses']:,} collapses", f"{r['jnd_queries']:,} edge JNDs searched",
+        extra = [f"runs {' '.join(f'{x:.1f}' for x in r['runs_s'])} s (the fastest above)", f"CPU {r['cpu_s']:.1f} s", f"stopped: {r['stopped']}", f"{r['collapses']:,} collapses", f"{r['jnd_queries']:,} edge JNDs searched",
                  f"{r['jnd_proofs']:,} half-edges proved visible by one evaluation",
                  f"valid manifold: {r['valid_manifold']}"]
         if "midpoints_left" in r:
