@@ -264,17 +264,28 @@ def _alloc(mmax, nl, nk):
     inv_floor (m, L) ``1 / max(1/sens0, gain sens0^(s-1))`` (``delta_c * inv_floor >= delta_c / T``; 0 where it
     does not count); inv_gain (m, L) ``1 / gain`` with ``gain = k1 (k2 c0)^s`` (0 where it does not count);
     gain (m, L); t0 (m, L) Eq. (8) at the initial contrast and frequency, computed on first use (-1 = not yet);
-    state buffers (2, K, m, ...): na, nb unit normal and cross-product length of faces A and B; fl flipped;
+    state buffers (3, K, m, ...): na, nb unit normal and cross-product length of faces A and B; fl flipped;
     pm pixels and depth of the moving vertex; ra, rb raw luminances ``l . n``; cs new contrast;
     work arrays (L,): ub, dc, xb, dcb.
+
+    Buffer 0 holds the state at ``d = 0`` (:func:`_prepare`) and a search never writes it: its steps
+    alternate between buffers 1 and 2 (:func:`_next_buffer`), so that one preparation serves every
+    search of the same vertex (``jnd.simplification.edge_jnd`` searches several edges of a vertex), as
+    does ``t0``, filled on first use.
     """
     return (np.empty((mmax, 4, 3)), np.empty(mmax, dtype=np.int64), np.empty(mmax), np.empty(mmax),
             np.zeros((mmax, 3)), np.empty((mmax, nl)), np.empty((mmax, nl)), np.empty((mmax, nl)),
             np.empty((mmax, nl)), np.empty((mmax, nl)),
-            np.zeros((2, nk, mmax, 4)), np.zeros((2, nk, mmax, 4)), np.zeros((2, nk, mmax), dtype=np.bool_),
-            np.zeros((2, nk, mmax, 3)), np.zeros((2, nk, mmax, nl)), np.zeros((2, nk, mmax, nl)),
-            np.zeros((2, nk, mmax, nl)),
+            np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax), dtype=np.bool_),
+            np.zeros((3, nk, mmax, 3)), np.zeros((3, nk, mmax, nl)), np.zeros((3, nk, mmax, nl)),
+            np.zeros((3, nk, mmax, nl)),
             np.empty(nl), np.empty(nl), np.empty(nl), np.empty(nl))
+
+
+@numba.njit(cache=True, inline="always")
+def _next_buffer(cur):
+    """The state buffer a step from buffer ``cur`` writes: 1 from 0 or 2, 2 from 1 (buffer 0 stays the state at 0)."""
+    return 2 if cur == 1 else 1
 
 
 @numba.njit(cache=True)
@@ -405,7 +416,8 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     ``best`` is the largest ratio ``delta_c / T`` (exact) over (direction, pair, light).  In ``_BOUND``
     mode also: ``bmax`` an upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer
     ``cur``), ``fail`` whether it reaches ``x_cert`` (then ``bmax`` is only an estimate of the bound's
-    size), and the state at ``d1`` into buffer ``1 - cur``.
+    size), and the state at ``d1`` into buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the state at
+    ``d = 0``).
 
     The bound of the new contrast is the tighter of two: the luminance box (each face's luminance
     within its end values widened by the arc slack, exact to second order when one face moves), and
@@ -425,7 +437,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     a_, f0_, p_, k1, k2, s, b, beta = model
     focal_px, width_px, height_px, px_per_degree = cam[0], cam[1], cam[2], cam[3]
     nl = lights.shape[1]
-    nxt = 1 - cur
+    nxt = _next_buffer(cur)
     want_bound = mode == _BOUND
     step = d1 - d0
     h8 = step * step / 8.0
@@ -737,7 +749,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             h = 2.0 * (t1 - t_c)
             t_prev, x_prev = t_c, x_c
             t_c, x_c = t1, x1
-            cur = 1 - cur
+            cur = _next_buffer(cur)
             if x_c >= x_acc:
                 found = True
                 break

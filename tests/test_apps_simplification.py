@@ -273,6 +273,43 @@ def test_a_test_displacement_proves_the_jnd_below_it_and_changes_nothing_else(me
     assert engine.proofs == int(proved.sum()) + src.size and engine.evaluations > evaluations
 
 
+def test_one_preparation_per_vertex_serves_all_its_edges_bit_for_bit(mesh_path):
+    """EdgeJnd.compute prepares a vertex's state at d = 0 once for all of its requests in a call (the searches
+    never write that state, jnd.kernel._alloc's buffer 0, and keep the masking terms they compute).  Each
+    request must come out as if it had been alone: every interior half-edge of spot.obj at 16 lights in one
+    call, against rounds in which no vertex has two requests (the k-th edge of every vertex in round k), with
+    searches, reach-first tries and tests (at 1.5 x the JND, which prove, and 0.5 x, which fall back to the
+    search) mixed along each vertex's edges so that a request follows every other kind."""
+    mesh = load_mesh(mesh_path("spot.obj"))
+    simplifier = Simplifier(mesh, options=SimplifyOptions(n_lights=16))
+    state = simplifier.state
+    src, dst = _half_edges(Mesh(state.pos, state.faces, "spot"))
+    keep = state.interior[src] & state.interior[dst]
+    src, dst = src[keep], dst[keep]
+    engine = simplifier.jnd
+    plain = engine.compute(state, src, dst)
+    kind = np.arange(src.size) % 4  # 0 search, 1 reach-first, 2 a test that proves, 3 a test that searches
+    guess = np.where(kind == 1, np.inf, 0.0)
+    test_at = np.select([kind == 2, kind == 3], [1.5 * plain, 0.5 * plain], 0.0)
+    together = engine.compute(state, src, dst, guess=guess, test_at=test_at)
+    proved_together = engine.last_proved.copy()
+    order = np.argsort(src, kind="stable")
+    rank = np.empty(src.size, dtype=np.int64)
+    rank[order] = np.arange(src.size) - np.searchsorted(src[order], src[order])  # k-th edge of its vertex
+    assert np.bincount(src).max() > 4  # vertices with many requests in the one call
+    alone = np.empty(src.size)
+    proved_alone = np.zeros(src.size, dtype=bool)
+    for k in range(rank.max() + 1):
+        sel = np.flatnonzero(rank == k)
+        alone[sel] = engine.compute(state, src[sel], dst[sel], guess=guess[sel], test_at=test_at[sel])
+        proved_alone[sel] = engine.last_proved
+    np.testing.assert_array_equal(together, alone)
+    np.testing.assert_array_equal(proved_together, proved_alone)
+    assert proved_together[kind == 2].mean() > 0.9 and not proved_together[kind == 3].any()
+    np.testing.assert_array_equal(together[kind < 2], plain[kind < 2])
+    np.testing.assert_array_equal(together[kind == 3], plain[kind == 3])
+
+
 def fresh_collapsible(original: Mesh, result, simplifier: Simplifier) -> int:
     """Edges of the output that a *fresh* computation would still collapse: valid and cost <= 0.
 

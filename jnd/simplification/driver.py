@@ -363,7 +363,11 @@ class Simplifier:
         f, k = np.nonzero(s.face_alive[:, None] & np.ones((1, 3), dtype=bool))
         u, v = s.faces[f, k], s.faces[f, (k + 1) % 3]
         keep = s.interior[u] & s.interior[v]
-        f, k, u, v = f[keep], k[keep], u[keep], v[keep]
+        # by source vertex, so that a chunk holds all of a vertex's edges: its state at d = 0 is prepared once
+        # for all of them (edge_jnd), not once per chunk it appears in (1.65 edges per vertex and call in face
+        # order on the subdivided buste.off)
+        by_vertex = np.argsort(u[keep], kind="stable")
+        f, k, u, v = f[keep][by_vertex], k[keep][by_vertex], u[keep][by_vertex], v[keep][by_vertex]
         jnd = np.empty(u.size)
         for c0 in range(0, u.size, _INITIAL_CHUNK):
             sl = slice(c0, c0 + _INITIAL_CHUNK)

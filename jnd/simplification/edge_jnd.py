@@ -384,6 +384,7 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
         m = pairs.shape[0]
         local = np.arange(m)
         qs = kernel._alloc(m, nl, 1)
+        n_count = -1  # the state at d = 0, prepared on the first request that needs it (a search never changes it)
         for r in range(req_lo[i], req_hi[i]):
             g0, g1, g2 = pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2]
             length = _norm(g0, g1, g2)
@@ -393,8 +394,11 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
                 out[r] = test_at[r]
                 flags[r] = PROVED_BELOW
                 continue
-            # the state at d = 0 (the search moves its scratch on): prepared per request, as kernel.search per query
-            if kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view, cam, qs) == 0:
+            # the state at d = 0, once per vertex: it does not depend on the direction, and the searches keep it
+            # (kernel._alloc's buffer 0), as they keep the masking terms computed on first use (t0)
+            if n_count < 0:
+                n_count = kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view, cam, qs)
+            if n_count == 0:
                 out[r] = upper  # no pair counts under any light: invisible up to the bound, as kernel.search
                 flags[r] = kernel.FLAG_AT_BOUND
                 continue
