@@ -12,15 +12,21 @@ The three steps and where they live:
 
 Updates are incremental: only the JNDs of influenced vertices are recomputed, and only when an edge
 that needs them reaches the front of the queue.  The first queue order comes from coarse JNDs, with
-:data:`ORDER_LIGHTS` lights of the light-independent pattern instead of ``n_lights`` and a visibility band
-ten times wider (:data:`ORDER_PRECISION`, 0.05; the coarse pass of the subdivided buste.off 4.7 s -> 2.8 s): on the
+:data:`ORDER_LIGHTS` lights of the light-independent pattern instead of ``n_lights`` and a wide visibility
+band (:data:`ORDER_PRECISION`, 0.45: a coarse JND is proved invisible below the threshold 0.95, but may be
+where the visibility has only reached 0.5): on the
 once-subdivided buste.off only 3,896 of the 195,804 JNDs of a full first pass at 64 lights were ever
 used, the others being out of date (a collapse nearby) before their edge reached the front, so the
 first pass only orders the queue, at a fraction of the cost, and every edge gets its exact JNDs when
 it first reaches the front and is queued again at its exact cost.  (The coarse pattern's ring of
 lights is part of the full one's, where the least tolerant light almost always is
-(:mod:`jnd.lighting`), so a coarse JND is rarely below the exact one and a coarse cost rarely above
-the exact cost: the order stays close to cheapest first.)  JNDs are computed in batches of
+(:mod:`jnd.lighting`), so the order stays close to cheapest first.)  The band's width was chosen by
+the evaluations of whole runs (coarse and exact, deterministic), precision 0.05 -> 0.2 -> 0.3 -> 0.45:
+buste.off subdivided once 1.292 -> 1.184 -> 1.142 -> 1.111 M (7,371 -> 7,316 -> 7,307 -> 7,337
+vertices left), horse.ply 2.143 -> 1.908 -> 1.841 -> 1.773 M, bimba.off 352 -> 315 -> 301 -> 292 k,
+the 250k mesh of ``benchmarks/bench_simplify.py`` 11.42 -> 10.69 -> 10.47 -> 10.22 M: a coarser
+order costs fewer searches, not more, as the exact JNDs and the tests correct it where it matters.
+JNDs are computed in batches of
 ``SimplifyOptions.batch_size`` half-edges (one compiled, parallel call each): the queue is followed
 until that many JNDs are missing, those are computed, and their edges are queued again at their new
 costs.  Every collapse is made with current JNDs; the order departs from strict cheapest-first only
@@ -104,8 +110,8 @@ STALE_PENALTY = 0.02
 PROOF_MARGIN = 1e-9
 #: Lights of the coarse JNDs that give the first queue order in the light-independent mode.
 ORDER_LIGHTS = 8
-#: Precision (visibility band half-width) of the coarse JNDs: they only order the queue.
-ORDER_PRECISION = 0.05
+#: Precision (visibility band half-width) of the coarse JNDs: they only order the queue (module docstring).
+ORDER_PRECISION = 0.45
 #: JNDs per call while the first costs of every edge are computed (progress is reported per chunk).
 _INITIAL_CHUNK = 1 << 15
 
