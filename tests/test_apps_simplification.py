@@ -235,6 +235,15 @@ def test_edge_jnds_equal_a_profiler_of_the_current_mesh(mesh_path, collapses):
     np.testing.assert_allclose(ours_c, theirs_c, rtol=1e-9, atol=0)
 
 
+def _spot_interior_half_edges(mesh_path):
+    """spot.obj's simplification state, its exact edge-JND engine at 16 lights, and every interior half-edge."""
+    simplifier = Simplifier(load_mesh(mesh_path("spot.obj")), options=SimplifyOptions(n_lights=16))
+    state = simplifier.state
+    src, dst = _half_edges(Mesh(state.pos, state.faces, "spot"))
+    keep = state.interior[src] & state.interior[dst]
+    return state, simplifier.jnd, src[keep], dst[keep]
+
+
 def test_a_test_displacement_proves_the_jnd_below_it_and_changes_nothing_else(mesh_path):
     """EdgeJnd.compute's ``test_at``: where the visibility there reaches the threshold, the search's JND is below it.
 
@@ -246,13 +255,7 @@ def test_a_test_displacement_proves_the_jnd_below_it_and_changes_nothing_else(me
     nothing and leaves the searched JNDs the same bit for bit, and a test beyond the bound proves without
     evaluating anything.  The reach-first try (an infinite guess) returns the same JNDs bit for bit.
     """
-    mesh = load_mesh(mesh_path("spot.obj"))
-    simplifier = Simplifier(mesh, options=SimplifyOptions(n_lights=16))
-    state = simplifier.state
-    src, dst = _half_edges(Mesh(state.pos, state.faces, "spot"))
-    keep = state.interior[src] & state.interior[dst]
-    src, dst = src[keep], dst[keep]
-    engine = simplifier.jnd
+    state, engine, src, dst = _spot_interior_half_edges(mesh_path)
     jnd = engine.compute(state, src, dst)
     evaluations = engine.evaluations
     assert not engine.last_proved.any()
@@ -280,13 +283,7 @@ def test_one_preparation_per_vertex_serves_all_its_edges_bit_for_bit(mesh_path):
     call, against rounds in which no vertex has two requests (the k-th edge of every vertex in round k), with
     searches, reach-first tries and tests (at 1.5 x the JND, which prove, and 0.5 x, which fall back to the
     search) mixed along each vertex's edges so that a request follows every other kind."""
-    mesh = load_mesh(mesh_path("spot.obj"))
-    simplifier = Simplifier(mesh, options=SimplifyOptions(n_lights=16))
-    state = simplifier.state
-    src, dst = _half_edges(Mesh(state.pos, state.faces, "spot"))
-    keep = state.interior[src] & state.interior[dst]
-    src, dst = src[keep], dst[keep]
-    engine = simplifier.jnd
+    state, engine, src, dst = _spot_interior_half_edges(mesh_path)
     plain = engine.compute(state, src, dst)
     kind = np.arange(src.size) % 4  # 0 search, 1 reach-first, 2 a test that proves, 3 a test that searches
     guess = np.where(kind == 1, np.inf, 0.0)
