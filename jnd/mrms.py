@@ -44,8 +44,8 @@ import numpy as np
 
 import checks
 
-from .closest import SurfaceIndex, _closest_on_triangle  # noqa: F401  (re-exported)
 from ._numba import numba
+from .closest import SurfaceIndex, _closest_on_triangle  # noqa: F401  (re-exported)
 from .closest import surface_index as _surface_index
 from .mesh import Mesh
 
@@ -120,7 +120,7 @@ def _face_samples(vertices, faces, count, offset, step0, step1):
 
     One pass over the samples (the numpy expression it replaces built five (N,)- and (N, 3)-arrays:
     0.05-0.09 s for 200,000 samples of bimba.off, this 0.004 s), with the same operations in the same
-    order, so the same points bit for bit (``tests/test_mrms.py``).
+    order, so the same points bit for bit (``tests/test_apps_mrms.py``).
     """
     n = 0
     for f in range(count.shape[0]):
