@@ -49,8 +49,9 @@ other half is current, halfway between its last JND and what the other leaves of
 (or a proof and a JND) that sum to less than ``L`` set the edge aside as visible (:mod:`.selection`);
 a test that fails falls back to the search in the same call, and an edge whose bounds no longer sum
 to less than ``L`` (a collapse changed the other half) has its bounded halves searched.  Measured on
-the once-subdivided buste.off: 202,274 searches before, 132,200 searches and 97,937 proofs after,
-7,360 vertices left instead of 7,368 (the collapse order differs slightly: the batches differ).
+the once-subdivided buste.off when the tests came in (coarse band 0.05 then): 202,274 searches before,
+132,081 searches and 96,940 proofs after, 7,368 -> 7,371 vertices left (the collapse order differs
+slightly: the batches differ).
 
 Choices the paper leaves open, made here:
 
@@ -446,12 +447,11 @@ class Simplifier:
             slot_of[req[idx]] = -1
             length = np.linalg.norm(s.pos[v[idx]] - s.pos[u[idx]], axis=1)
             known = ok & (tw < 0) & (s.he_stamp[g, kg] == s.stamp[v[idx]])  # the twin is current, not requested
-            single = likely & known
-            test_at[idx[single]] = _test_point(length[single], s.he_jnd[g[single], kg[single]],
-                                               s.he_jnd[f[idx[single]], k[idx[single]]])
-            pair = likely & (tw >= 0)  # both halves requested: each tested at its share of the length
-            last_u = s.he_jnd[f[idx], k[idx]]
+            last_u = s.he_jnd[f[idx], k[idx]]  # the last JNDs (or bounds) of the half and of its twin
             last_t = s.he_jnd[g, kg]
+            single = likely & known
+            test_at[idx[single]] = _test_point(length[single], last_t[single], last_u[single])
+            pair = likely & (tw >= 0)  # both halves requested: each tested at its share of the length
             test_at[idx[pair]] = _pair_points(length[pair], last_u[pair], last_t[pair])
         self._compute(idx, u, v, f, k, values, exact, test_at, stage)
         self.counters[selection.C_MARK] += 2
