@@ -319,6 +319,18 @@ def read_logged(files: SessionFiles, columns) -> tuple[list[dict], Path | None]:
     return contents.rows, recovered
 
 
+def rows_on_disk(tsv: Path, counted: int) -> int:
+    """The complete rows in a session's log (its lines after the header), or ``counted`` if it cannot be read.
+
+    What an interrupted session's sidecar records: SIGTERM (or Ctrl-C) can land after a row is written and
+    before the loop counts it, and the row on disk is logged all the same.  A line cut short is not counted.
+    """
+    try:
+        return max(tsv.read_bytes().count(b"\n") - 1, 0)
+    except OSError:
+        return counted
+
+
 # --------------------------------------------------------------------------- start, loop, end
 
 
@@ -446,6 +458,8 @@ def run_trials(ctx: SessionContext, make_presenter, *, sidecar: Sidecar, columns
         if state != "aborted":
             state = "completed"
     except BaseException as exc:
+        if written:
+            n_logged = rows_on_disk(files.tsv, n_logged)  # a signal between a row's write and its count
         fail_session(exc, presenter, sidecar=sidecar, n_logged=n_logged, written=written)
         raise
     end_session(ctx, presenter, sidecar=sidecar, state=state, n_logged=n_logged, n_planned=n_planned)

@@ -302,6 +302,33 @@ def test_a_log_without_its_sidecar_and_a_locked_folder_are_refused(small, tmp_pa
         os.close(fd)
 
 
+def test_an_interrupt_between_a_rows_write_and_its_count_counts_the_row(small, tmp_path, monkeypatch):
+    """SIGTERM (raised as KeyboardInterrupt by the CLI) can land after a row is written and before the loop counts it
+    (a fresh-clone CI run of test_cli_interrupt saw 8 rows and a sidecar saying 7).  Here the interrupt comes right
+    after the 5th row's write: the sidecar must say 5 trials logged, and the resumed session must equal an
+    uninterrupted one."""
+    from experiments.logs import TsvLog
+
+    ref = run_session(small, participant="p1", data_dir=tmp_path / "a", observer="simulated", seed=5)
+    append = TsvLog.append
+
+    def append_then_interrupt(self, row):
+        append(self, row)
+        if row["trial"] == 5:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(TsvLog, "append", append_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run_session(small, participant="p1", data_dir=tmp_path / "b", observer="simulated", seed=5)
+    monkeypatch.setattr(TsvLog, "append", append)
+    sidecar = meta(next((tmp_path / "b").rglob("*_beh.json")))
+    assert sidecar["state"] == "aborted" and sidecar["history"][-1]["event"] == "interrupted"
+    assert sidecar["n_trials_logged"] == sidecar["history"][-1]["trials_logged"] == 5  # the 5 rows on disk
+    resumed = run_session(small, participant="p1", data_dir=tmp_path / "b", observer="simulated", seed=5)
+    assert resumed.resumed and resumed.n_run == 13 and resumed.n_logged == 18  # 18 = 3 conditions x 6 trials (SMALL)
+    assert _rows(resumed.tsv) == _rows(ref.tsv)
+
+
 def test_a_crash_before_the_first_row_resumes(small, tmp_path):
     r = run_session(small, participant="p1", data_dir=tmp_path, observer="simulated")
     ref = _rows(r.tsv)
