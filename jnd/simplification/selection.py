@@ -59,31 +59,41 @@ def _length(pos, u, v):
     return np.sqrt(x * x + y * y + z * z)
 
 
+@numba.njit(cache=True, inline="always")
+def _cross(a0, a1, a2, b0, b1, b2):
+    """numpy's cross product of two 3-vectors, term by term."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 @numba.njit(cache=True)
 def _flip_free(a, b, p, faces, vf_start, vf_count, pool, pos, normals0):
-    """Faces around ``a`` (not containing ``b``) keep their orientation and a non-zero area when ``a`` moves to ``p``."""
-    q = np.empty((3, 3))
-    o = np.empty((3, 3))
+    """Faces around ``a`` (not containing ``b``) keep their orientation and a non-zero area when ``a`` moves to ``p``.
+
+    In scalars (no arrays: this runs for every collapse tried), each value as numpy computes it: the
+    normals as ``np.cross`` of the edge vectors, the areas and dot products summed in coordinate order.
+    """
     for s in range(vf_start[a], vf_start[a] + vf_count[a]):
         f = pool[s]
         if has_vertex(faces, f, b):
             continue
-        for k in range(3):
-            vk = faces[f, k]
-            for c in range(3):
-                q[k, c] = p[c] if vk == a else pos[vk, c]
-                o[k, c] = pos[vk, c]
-        n_new = np.cross(q[1] - q[0], q[2] - q[0])
-        n_old = np.cross(o[1] - o[0], o[2] - o[0])
-        area_new = np.sqrt(np.sum(n_new * n_new))
-        area_old = np.sqrt(np.sum(n_old * n_old))
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        o0x, o0y, o0z = pos[i0, 0], pos[i0, 1], pos[i0, 2]
+        o1x, o1y, o1z = pos[i1, 0], pos[i1, 1], pos[i1, 2]
+        o2x, o2y, o2z = pos[i2, 0], pos[i2, 1], pos[i2, 2]
+        q0x, q0y, q0z = (p[0], p[1], p[2]) if i0 == a else (o0x, o0y, o0z)
+        q1x, q1y, q1z = (p[0], p[1], p[2]) if i1 == a else (o1x, o1y, o1z)
+        q2x, q2y, q2z = (p[0], p[1], p[2]) if i2 == a else (o2x, o2y, o2z)
+        nx, ny, nz = _cross(q1x - q0x, q1y - q0y, q1z - q0z, q2x - q0x, q2y - q0y, q2z - q0z)
+        mx, my, mz = _cross(o1x - o0x, o1y - o0y, o1z - o0z, o2x - o0x, o2y - o0y, o2z - o0z)
+        area_new = np.sqrt(nx * nx + ny * ny + nz * nz)
+        area_old = np.sqrt(mx * mx + my * my + mz * mz)
         if not area_new > 1e-12 * area_old:
             return False
-        if np.sum(n_new * n_old) <= 0.0:
+        if nx * mx + ny * my + nz * mz <= 0.0:
             return False
         for k in range(3):
             vk = faces[f, k]
-            dot = n_new[0] * normals0[vk, 0] + n_new[1] * normals0[vk, 1] + n_new[2] * normals0[vk, 2]
+            dot = nx * normals0[vk, 0] + ny * normals0[vk, 1] + nz * normals0[vk, 2]
             if dot <= MIN_CORNER_COS * area_new:
                 return False
     return True
