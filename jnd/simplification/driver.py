@@ -100,7 +100,7 @@ from .checks import manifold_report
 from .cost import EDGE_REACH, edge_cost
 from .edge_jnd import EdgeJnd, profiler_search_settings
 from .queue import EdgeQueue
-from .state import MeshState, twin_slots
+from .state import MeshState
 
 #: Half-edge JNDs computed per batch (see the module docstring).
 DEFAULT_BATCH_SIZE = 512
@@ -255,31 +255,6 @@ def check_manifold(topo, source: str) -> None:
         raise JndlabError(f"{source}: simplification needs a manifold, consistently oriented mesh ({detail})")
 
 
-def _known(jnd):
-    """A last JND usable as a guess: itself where positive and finite, else 0."""
-    return np.where(np.isfinite(jnd) & (jnd > 0.0), jnd, 0.0)
-
-
-def _test_point(length, twin_jnd, last_jnd):
-    """Where to test a half-edge whose twin has ``twin_jnd`` (or a bound of it) on edges of ``length``: halfway
-    between its last JND (a guess; 0 if unknown) and the rest of the length, so that the proof survives the
-    twin's JND growing by half the slack; never beyond ``(1 - PROOF_MARGIN)`` of the rest."""
-    rest = (length - twin_jnd) * (1.0 - PROOF_MARGIN)
-    last = _known(last_jnd)
-    return np.where(last < rest, 0.5 * (last + rest), rest)
-
-
-def _pair_points(length, last_1, last_2):
-    """Where to test both halves of an edge of ``length``: each at its last JND (a guess) plus half the slack
-    the two leave (``length / 2`` each without guesses, or when the guesses leave none), summing to
-    ``(1 - PROOF_MARGIN) length``."""
-    a, b = _known(last_1), _known(last_2)
-    total = length * (1.0 - PROOF_MARGIN)
-    slack = total - a - b
-    ok = slack > 0.0
-    return np.where(ok, a + 0.5 * np.where(ok, slack, 0.0), 0.5 * total)
-
-
 class Simplifier:
     """One mesh under JND-driven simplification; :meth:`run` goes to the JND stop or to a vertex count.
 
@@ -426,34 +401,20 @@ class Simplifier:
     def _deliver(self, n_req: int, *, stage: str, jnd_phase: bool = True) -> None:
         s, q = self.state, self.queue
         req = self.requests[:n_req]
-        f, k = req // 3, req % 3
-        u = s.faces[f, k]
-        v = s.faces[f, (k + 1) % 3]
-        computed = (s.face_alive[f] & ((s.he_stamp[f, k] != s.stamp[u]) | ~s.he_exact[f, k]) & s.interior[u]
-                    & s.interior[v])
+        # which requests need computing, and (JND phase) which are tested instead of searched (module docstring)
+        computed, src, dst, guess, test_at = selection.plan(
+            req, n_req, jnd_phase, s.pos, s.faces, s.face_alive, s.vf_start, s.vf_count, s.pool, s.interior, s.stamp,
+            s.he_jnd, s.he_stamp, s.he_cost, s.he_exact, self.slot_of, PROOF_MARGIN)
         values = np.zeros(n_req)
         exact = np.ones(n_req, dtype=bool)
         idx = np.flatnonzero(computed)
-        test_at = np.zeros(n_req)
-        if jnd_phase and idx.size:
-            # Edges whose last cost was above 0 are likely visible still: their out-of-date halves are tested
-            # instead of searched (see the module docstring).
-            g, kg = twin_slots(s.faces, s.vf_start, s.vf_count, s.pool, f[idx], k[idx])
-            ok = g >= 0
-            likely = ok & (s.he_cost[f[idx], k[idx]] > 0.0)
-            slot_of = self.slot_of  # -1 everywhere between calls
-            slot_of[req[idx]] = idx
-            tw = np.where(ok, slot_of[np.where(ok, 3 * g + kg, 0)], -1)
-            slot_of[req[idx]] = -1
-            length = np.linalg.norm(s.pos[v[idx]] - s.pos[u[idx]], axis=1)
-            known = ok & (tw < 0) & (s.he_stamp[g, kg] == s.stamp[v[idx]])  # the twin is current, not requested
-            last_u = s.he_jnd[f[idx], k[idx]]  # the last JNDs (or bounds) of the half and of its twin
-            last_t = s.he_jnd[g, kg]
-            single = likely & known
-            test_at[idx[single]] = _test_point(length[single], last_t[single], last_u[single])
-            pair = likely & (tw >= 0)  # both halves requested: each tested at its share of the length
-            test_at[idx[pair]] = _pair_points(length[pair], last_u[pair], last_t[pair])
-        self._compute(idx, u, v, f, k, values, exact, test_at, stage)
+        chunk = _INITIAL_CHUNK if stage == "costs" else idx.size
+        for c0 in range(0, idx.size, max(chunk, 1)):
+            sel = idx[c0:c0 + chunk]
+            values[sel] = self.jnd.compute(s, src[sel], dst[sel], guess=guess[sel], test_at=test_at[sel])
+            exact[sel] = ~self.jnd.last_proved
+            if stage == "costs":
+                self._report("costs", done=c0 + sel.size, total=idx.size)
         self.counters[selection.C_MARK] += 2
         selection.deliver(req, n_req, values, computed, exact, s.pos, s.faces, s.face_alive, s.vf_start, s.vf_count,
                           s.pool, s.interior, s.stamp, s.he_jnd, s.he_stamp, s.he_cost, s.he_pending, s.he_exact,
@@ -463,17 +424,6 @@ class Simplifier:
         if stage != "costs":
             self._report("collapses", done=int(self.counters[selection.C_COLLAPSES]),
                          total=int(self.topology.n_vertices))
-
-    def _compute(self, idx, u, v, f, k, values, exact, test_at, stage) -> None:
-        """JNDs (or proofs, where ``test_at > 0``) of the requests ``idx`` into ``values`` and ``exact``."""
-        s = self.state
-        chunk = _INITIAL_CHUNK if stage == "costs" else idx.size
-        for c0 in range(0, idx.size, max(chunk, 1)):
-            sel = idx[c0:c0 + chunk]
-            values[sel] = self.jnd.compute(s, u[sel], v[sel], guess=s.he_jnd[f[sel], k[sel]], test_at=test_at[sel])
-            exact[sel] = ~self.jnd.last_proved
-            if stage == "costs":
-                self._report("costs", done=c0 + sel.size, total=idx.size)
 
     def _report(self, stage: str, *, done: int, total: int) -> None:
         if self.progress is not None:

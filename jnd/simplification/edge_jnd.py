@@ -26,6 +26,8 @@ bound of each edge is :func:`.cost.edge_search_bound`.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .. import kernel
@@ -143,20 +145,17 @@ class EdgeJnd:
         search bound, the search first tries to prove the whole edge invisible with one bound
         evaluation (:func:`_edge_jnds`); the JND is the same either way, bit for bit.
         """
-        src = np.asarray(src, dtype=np.int64)
+        src = np.ascontiguousarray(src, dtype=np.int64)
         dst = np.asarray(dst, dtype=np.int64)
         out = np.empty(src.size)
         self.last_proved = np.zeros(src.size, dtype=bool)
         if src.size == 0:
             return out
-        order = np.argsort(src, kind="stable")
-        s_src = src[order]
-        verts, start = np.unique(s_src, return_index=True)
-        end = np.append(start[1:], s_src.size).astype(np.int64)
+        order, verts, start, end = _by_vertex(src)
         # The vertices in a fixed random order: the parallel loop gives each thread a contiguous share, and
         # neighbouring indices cost alike (a subdivided mesh's midpoints follow its original vertices).
-        mix = np.random.default_rng(0).permutation(verts.size)
-        verts, req_lo, req_hi = verts[mix], start[mix].astype(np.int64), end[mix]
+        mix = _mixing_order(verts.size)
+        verts, req_lo, req_hi = verts[mix], start[mix], end[mix]
         guess = np.zeros(src.size) if guess is None else np.asarray(guess, dtype=np.float64)[order]
         test = np.zeros(src.size) if test_at is None or self.method != kernel.METHOD_FIRST_CROSSING \
             else np.asarray(test_at, dtype=np.float64)[order]
@@ -176,7 +175,40 @@ class EdgeJnd:
         return out
 
 
+@functools.lru_cache(maxsize=256)
+def _mixing_order(n: int) -> np.ndarray:
+    """A fixed random permutation of ``n`` (read-only; the same for every call with ``n``)."""
+    mix = np.random.default_rng(0).permutation(n)
+    mix.flags.writeable = False
+    return mix
+
+
 # --------------------------------------------------------------------------- compiled
+
+
+@numba.njit(cache=True)
+def _by_vertex(src):
+    """Requests grouped by source vertex: ``(order, verts, start, end)``, ``src[order]`` sorted (stable) and
+    the requests of ``verts[j]`` at ``order[start[j]:end[j]]`` (as ``np.argsort(kind="stable")`` and
+    ``np.unique(return_index=True)``)."""
+    order = np.argsort(src, kind="mergesort")
+    n = src.shape[0]
+    n_verts = 0
+    for i in range(n):
+        if i == 0 or src[order[i]] != src[order[i - 1]]:
+            n_verts += 1
+    verts = np.empty(n_verts, dtype=np.int64)
+    start = np.empty(n_verts, dtype=np.int64)
+    end = np.empty(n_verts, dtype=np.int64)
+    j = -1
+    for i in range(n):
+        x = src[order[i]]
+        if i == 0 or x != src[order[i - 1]]:
+            j += 1
+            verts[j] = x
+            start[j] = i
+        end[j] = i + 1
+    return order, verts, start, end
 
 
 @numba.njit(cache=True, inline="always")

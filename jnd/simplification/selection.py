@@ -262,6 +262,90 @@ def queue_all(faces, face_alive, vf_start, vf_count, pool, interior, he_cost,
                     push(keys, slots, versions, size, slot_version, queued, face_alive, he_cost[f, k], 3 * f + k)
 
 
+@numba.njit(cache=True, inline="always")
+def _known(jnd):
+    """A last JND usable as a guess: itself where positive and finite, else 0."""
+    return jnd if np.isfinite(jnd) and jnd > 0.0 else 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def _test_point(length, twin_jnd, last_jnd, margin):
+    """Where to test a half-edge whose twin has ``twin_jnd`` (or a bound of it) on an edge of ``length``: halfway
+    between its last JND (a guess; 0 if unknown) and the rest of the length, so that the proof survives the
+    twin's JND growing by half the slack; never beyond ``(1 - margin)`` of the rest."""
+    rest = (length - twin_jnd) * (1.0 - margin)
+    last = _known(last_jnd)
+    return 0.5 * (last + rest) if last < rest else rest
+
+
+@numba.njit(cache=True, inline="always")
+def _pair_point(length, last_1, last_2, margin):
+    """Where to test the first of both halves of an edge of ``length``: at its last JND (a guess) plus half the
+    slack the two leave (``length / 2`` each without guesses, or when the guesses leave none); the two points sum
+    to ``(1 - margin) length``."""
+    a = _known(last_1)
+    b = _known(last_2)
+    total = length * (1.0 - margin)
+    slack = total - a - b
+    return a + 0.5 * slack if slack > 0.0 else 0.5 * total
+
+
+@numba.njit(cache=True)
+def plan(requests, n_requests, jnd_phase, pos, faces, face_alive, vf_start, vf_count, pool, interior, stamp,
+         he_jnd, he_stamp, he_cost, he_exact, slot_of, margin):
+    """What to compute for the half-edge slots ``requests[:n_requests]``: ``(computed, src, dst, guess, test_at)``.
+
+    ``computed[i]``: the slot's face is alive, both its ends interior and its JND out of date (or only
+    bounded); ``src[i] -> dst[i]`` its half-edge; ``guess[i]`` its last JND (or bound).  In the JND phase,
+    a computed half of an edge whose last cost was above 0 (likely visible still) gets a test point
+    ``test_at[i] > 0`` instead of a search (:mod:`.driver`): with its twin current, halfway between its last
+    JND and what the twin leaves of the edge (:func:`_test_point`); with its twin requested too, its share
+    of the length (:func:`_pair_point`).  Elsewhere ``test_at`` is 0 (search).  ``slot_of`` (3 m,) int64 is
+    scratch, -1 everywhere before and after.
+    """
+    n = n_requests
+    computed = np.zeros(n, dtype=np.bool_)
+    src = np.empty(n, dtype=np.int64)
+    dst = np.empty(n, dtype=np.int64)
+    guess = np.empty(n)
+    test_at = np.zeros(n)
+    for i in range(n):
+        slot = requests[i]
+        f = slot // 3
+        k = slot % 3
+        u = faces[f, k]
+        v = faces[f, (k + 1) % 3]
+        src[i] = u
+        dst[i] = v
+        guess[i] = he_jnd[f, k]
+        computed[i] = (face_alive[f] and (he_stamp[f, k] != stamp[u] or not he_exact[f, k]) and interior[u]
+                       and interior[v])
+    if not jnd_phase:
+        return computed, src, dst, guess, test_at
+    for i in range(n):
+        if computed[i]:
+            slot_of[requests[i]] = i
+    for i in range(n):
+        slot = requests[i]
+        f = slot // 3
+        k = slot % 3
+        if not computed[i] or not he_cost[f, k] > 0.0:
+            continue
+        g, kg = twin(faces, vf_start, vf_count, pool, f, k)
+        if g < 0:
+            continue
+        u = src[i]
+        v = dst[i]
+        if slot_of[3 * g + kg] >= 0:  # both halves requested: each tested at its share of the length
+            test_at[i] = _pair_point(_length(pos, u, v), he_jnd[f, k], he_jnd[g, kg], margin)
+        elif he_stamp[g, kg] == stamp[v]:  # the twin is current
+            test_at[i] = _test_point(_length(pos, u, v), he_jnd[g, kg], he_jnd[f, k], margin)
+    for i in range(n):
+        if computed[i]:
+            slot_of[requests[i]] = -1
+    return computed, src, dst, guess, test_at
+
+
 @numba.njit(cache=True)
 def deliver(requests, n_requests, values, computed, exact, pos, faces, face_alive, vf_start, vf_count, pool,
             interior, stamp, he_jnd, he_stamp, he_cost, he_pending, he_exact, keys, slots, versions, size, slot_version,

@@ -182,13 +182,3 @@ def compact_pool(vf_start, vf_count, pool, pool_end, alive):
         w += vf_count[v]
     pool[:w] = tmp[:w]
     pool_end[0] = w
-
-
-@numba.njit(cache=True)
-def twin_slots(faces, vf_start, vf_count, pool, f, k):
-    """:func:`twin` of each slot ``(f[i], k[i])``: ``(g, kg)`` arrays, -1 on a boundary."""
-    g = np.empty(f.shape[0], dtype=np.int64)
-    kg = np.empty(f.shape[0], dtype=np.int64)
-    for i in range(f.shape[0]):
-        g[i], kg[i] = twin(faces, vf_start, vf_count, pool, f[i], k[i])
-    return g, kg
