@@ -237,7 +237,7 @@ def render_figure(comparison: Comparison, *, panel_px: tuple[int, int] = (600, 6
             images.append(renderer.read_image())
     finally:
         renderer.release()
-    px, _ = camera.project_px(comparison.original.vertices[np.unique(comparison.original.faces)])
+    px, _ = camera.project_px(comparison.original.vertices[comparison.original.referenced_indices()])
     margin = 0.03 * max(w, h)
     x0, x1 = (int(np.clip(np.floor(px[:, 0].min() - margin), 0, w)), int(np.clip(np.ceil(px[:, 0].max() + margin), 0, w)))
     y0, y1 = (int(np.clip(np.floor(px[:, 1].min() - margin), 0, h)), int(np.clip(np.ceil(px[:, 1].max() + margin), 0, h)))

@@ -310,7 +310,7 @@ class MrmsReference:
         self.index = surface_index(reference) if index is None else index
         self._samples = None
         # The referenced vertices, for the bounding boxes of the reference and of meshes with its faces.
-        self._used = np.unique(reference.faces)
+        self._used = reference.referenced_indices()
         self._bounds = _bounds(reference, self._used)
 
     @property

@@ -647,7 +647,9 @@ class Renderer:
         if vals.ndim != 1 or vals.shape[0] != np.asarray(mesh.vertices).shape[0]:
             raise ValueError(f"values: expected one value per vertex ({np.asarray(mesh.vertices).shape[0]}), "
                              f"got shape {vals.shape}")
-        used = vals[np.unique(faces)]
+        referenced = np.zeros(vals.shape[0], dtype=bool)  # np.unique(faces) without numpy 2.4's slow hash table
+        referenced[faces.ravel()] = True
+        used = vals[referenced]
         if not np.all(np.isfinite(used)):
             raise ValueError(f"values: {int(np.sum(~np.isfinite(used)))} vertices used by faces have NaN or "
                              "infinite values")

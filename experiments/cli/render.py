@@ -169,7 +169,7 @@ def _values_from_args(args, mesh, value_range):
     if args.colormap not in matplotlib.colormaps:
         raise ValueError(f"--colormap {args.colormap!r}: not a matplotlib colour map (e.g. viridis, magma, jet)")
     colormap = matplotlib.colormaps[args.colormap](np.linspace(0.0, 1.0, 256))[:, :3]
-    used = values[np.unique(mesh.faces)]
+    used = values[mesh.referenced_indices()]
     if value_range is None and np.all(np.isfinite(used)):
         value_range = (float(used.min()), float(used.max()))
         if value_range[0] == value_range[1]:

@@ -35,7 +35,7 @@ def manifold_report(mesh: Mesh) -> dict:
     # one int64 key per face's vertex set (n**3 < 2**63 for n < 2 million; np.unique(axis=0) is much slower)
     _, counts_f = np.unique((sorted_f[:, 0] * n + sorted_f[:, 1]) * n + sorted_f[:, 2], return_counts=True)
     duplicate = int(np.sum(counts_f[counts_f > 1] - 1))
-    used = np.unique(f)
+    used = mesh.referenced_indices()
     u = f.ravel()
     w = f[:, [1, 2, 0]].ravel()
     hf = np.repeat(np.arange(m), 3)
@@ -60,13 +60,13 @@ def manifold_report(mesh: Mesh) -> dict:
         rows = cols = np.zeros(0, dtype=np.int64)
     graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
     _, labels = connected_components(graph, directed=False)
-    fans = np.unique(f.ravel() * np.int64(3 * m) + labels) // np.int64(3 * m)  # distinct (vertex, fan)
+    fans = _distinct(f.ravel() * np.int64(3 * m) + labels) // np.int64(3 * m)  # distinct (vertex, fan)
     nonmanifold_vertices = int(np.sum(np.bincount(fans, minlength=n) > 1))
     # Boundary loops: components of the boundary-edge graph.
     one = start[count == 1]
     bu, bw = u[order[one]], w[order[one]]
     if bu.size:
-        bv = np.unique(np.concatenate([bu, bw]))
+        bv = _distinct(np.concatenate([bu, bw]))
         ru = np.searchsorted(bv, bu)
         rw = np.searchsorted(bv, bw)
         g = coo_matrix((np.ones(ru.size), (ru, rw)), shape=(bv.size, bv.size))
@@ -75,7 +75,7 @@ def manifold_report(mesh: Mesh) -> dict:
         loops = 0
     fg = coo_matrix((np.ones(u.size), (u, w)), shape=(n, n))
     _, lab = connected_components(fg, directed=False)
-    components = int(np.unique(lab[used]).size)
+    components = int(np.count_nonzero(np.bincount(lab[used])))
     n_edges = int(uniq.size)
     report = {
         "vertices": int(used.size),
@@ -95,6 +95,13 @@ def manifold_report(mesh: Mesh) -> dict:
         and inconsistent == 0 and nonmanifold_vertices == 0
     )
     return report
+
+
+def _distinct(values: np.ndarray) -> np.ndarray:
+    """``np.unique(values)`` of integers by a sort (numpy 2.4's hash-table unique is 26 times slower here on a
+    million values: :meth:`jnd.mesh.Mesh.referenced_indices`)."""
+    x = np.sort(values)
+    return x[np.concatenate([[True], x[1:] != x[:-1]])] if x.size else x
 
 
 def flipped_faces(simplified: Mesh, original: Mesh) -> np.ndarray:
