@@ -41,6 +41,13 @@ small parallel calls about 8 % slower alone (buste.off subdivided: 17.0 s defaul
 3000, 18.4 s passive).  So unless the user chose a policy (``OMP_WAIT_POLICY`` or
 ``GOMP_SPINCOUNT`` in the environment), the spin count is set to :data:`SPIN_COUNT` here, before
 numba loads ``libgomp`` (at its first parallel call; libgomp reads the environment when it loads).
+
+**Sharing a parallel loop's items.**  numba's ``prange`` gives each thread an equal share of the items up
+front, so a thread whose share costs more, or whose core the machine gives to someone else for a while,
+keeps the others waiting at the loop's end.  jndlab's parallel loops (the profile's search, the
+simplification's edge JNDs, the closest points) walk their items in lanes that take them as they go
+(:func:`lane_walk`).  Measured, the 64-light profile of horse.ply, CPU time over twice the wall time of
+the search: 0.917-0.986 with equal shares, 0.993-0.996 in lanes (alternated runs).
 """
 
 from __future__ import annotations
@@ -100,4 +107,33 @@ def _install() -> bool:
 #: True when cached functions load without the whole target (see above).
 LAZY_TARGET = _install()
 
-__all__ = ["numba"]
+
+def lane_count() -> int:
+    """Lanes of :func:`lane_walk` for numba's threads now: two per pair of threads (a lone last thread gets a
+    pair to itself).  Passed to the compiled loops as an argument (``numba.get_num_threads`` inside them would
+    keep them out of numba's cache)."""
+    return 2 * ((numba.get_num_threads() + 1) // 2)
+
+
+@numba.njit(cache=True, inline="always")
+def lane_walk(lane, n_lanes, n):
+    """Lane ``lane``'s walk over items ``[0, n)``: ``(first, stop, step)`` for ``range``.
+
+    Dynamic balance without atomics (numba has none on the CPU; its ``prange`` splits the items evenly
+    up front, ``numba.set_parallel_chunksize`` changes nothing here (measured)): the items are cut into
+    ``n_lanes / 2`` segments, and the two lanes of a segment walk it from either end, each marking an
+    item taken before computing it and stopping at the first item the other has taken.  So a thread that
+    runs faster (cheaper items, or its core not shared) takes more of its segment, and every item is
+    computed; where both lanes take the same middle item at the same moment it is computed twice, with the
+    same result (every item is computed on its own).  With one thread, the first lane takes everything.
+    """
+    n_seg = n_lanes // 2
+    seg = lane // 2
+    lo = seg * n // n_seg
+    hi = (seg + 1) * n // n_seg
+    if lane % 2 == 0:
+        return lo, hi, 1
+    return hi - 1, lo - 1, -1
+
+
+__all__ = ["lane_count", "lane_walk", "numba"]

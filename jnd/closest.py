@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._numba import numba
+from ._numba import lane_count, lane_walk, numba
 
 #: Pieces per leaf of the hierarchy.
 LEAF_SIZE = 4
@@ -356,68 +356,74 @@ def _piece_d2(pieces, k, px, py, pz):
 
 
 @numba.njit(parallel=True, cache=True)
-def _query(points, order, pieces, piece_box, box, child, start, count, chunk):
+def _query(points, order, pieces, piece_box, box, child, start, count, chunk, n_lanes):
     n = points.shape[0]
     dist2 = np.empty(n)
     piece = np.empty(n, dtype=np.int64)
     closest = np.empty((n, 3))
     n_chunks = (n + chunk - 1) // chunk
-    for c in numba.prange(n_chunks):
-        stack = np.empty(256, dtype=np.int64)
-        stack_d = np.empty(256)
-        hint = -1
-        for s in range(c * chunk, min(n, (c + 1) * chunk)):
-            i = order[s]
-            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            best = np.inf
-            best_k = -1
-            bx, by, bz = px, py, pz
-            if hint >= 0:
-                best, bx, by, bz = _piece_d2(pieces, hint, px, py, pz)
-                best_k = hint
-            stack[0] = 0
-            stack_d[0] = _box_d2(box, 0, px, py, pz)
-            sp = 1
-            while sp > 0:
-                sp -= 1
-                node = stack[sp]
-                if stack_d[sp] >= best:
-                    continue
-                first = child[node]
-                if first < 0:
-                    for k in range(start[node], start[node] + count[node]):
-                        if k == best_k or _box_d2(piece_box, k, px, py, pz) >= best:
-                            continue
-                        d, qx, qy, qz = _piece_d2(pieces, k, px, py, pz)
-                        if d < best:
-                            best, best_k, bx, by, bz = d, k, qx, qy, qz
-                    continue
-                dl = _box_d2(box, first, px, py, pz)
-                dr = _box_d2(box, first + 1, px, py, pz)
-                if dl <= dr:
-                    if dr < best:
-                        stack[sp] = first + 1
-                        stack_d[sp] = dr
-                        sp += 1
-                    if dl < best:
-                        stack[sp] = first
-                        stack_d[sp] = dl
-                        sp += 1
-                else:
-                    if dl < best:
-                        stack[sp] = first
-                        stack_d[sp] = dl
-                        sp += 1
-                    if dr < best:
-                        stack[sp] = first + 1
-                        stack_d[sp] = dr
-                        sp += 1
-            hint = best_k
-            dist2[i] = best
-            piece[i] = best_k
-            closest[i, 0] = bx
-            closest[i, 1] = by
-            closest[i, 2] = bz
+    taken = np.zeros(n_chunks, dtype=np.bool_)
+    for lane in numba.prange(n_lanes):  # the chunks shared out as the lanes go (jnd._numba.lane_walk)
+        c_first, c_stop, c_step = lane_walk(lane, n_lanes, n_chunks)
+        for c in range(c_first, c_stop, c_step):
+            if taken[c]:
+                break  # the other lane of this segment has it: the rest is done or being done
+            taken[c] = True
+            stack = np.empty(256, dtype=np.int64)
+            stack_d = np.empty(256)
+            hint = -1
+            for s in range(c * chunk, min(n, (c + 1) * chunk)):
+                i = order[s]
+                px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+                best = np.inf
+                best_k = -1
+                bx, by, bz = px, py, pz
+                if hint >= 0:
+                    best, bx, by, bz = _piece_d2(pieces, hint, px, py, pz)
+                    best_k = hint
+                stack[0] = 0
+                stack_d[0] = _box_d2(box, 0, px, py, pz)
+                sp = 1
+                while sp > 0:
+                    sp -= 1
+                    node = stack[sp]
+                    if stack_d[sp] >= best:
+                        continue
+                    first = child[node]
+                    if first < 0:
+                        for k in range(start[node], start[node] + count[node]):
+                            if k == best_k or _box_d2(piece_box, k, px, py, pz) >= best:
+                                continue
+                            d, qx, qy, qz = _piece_d2(pieces, k, px, py, pz)
+                            if d < best:
+                                best, best_k, bx, by, bz = d, k, qx, qy, qz
+                        continue
+                    dl = _box_d2(box, first, px, py, pz)
+                    dr = _box_d2(box, first + 1, px, py, pz)
+                    if dl <= dr:
+                        if dr < best:
+                            stack[sp] = first + 1
+                            stack_d[sp] = dr
+                            sp += 1
+                        if dl < best:
+                            stack[sp] = first
+                            stack_d[sp] = dl
+                            sp += 1
+                    else:
+                        if dl < best:
+                            stack[sp] = first
+                            stack_d[sp] = dl
+                            sp += 1
+                        if dr < best:
+                            stack[sp] = first + 1
+                            stack_d[sp] = dr
+                            sp += 1
+                hint = best_k
+                dist2[i] = best
+                piece[i] = best_k
+                closest[i, 0] = bx
+                closest[i, 1] = by
+                closest[i, 2] = bz
     return dist2, piece, closest
 
 
@@ -488,7 +494,7 @@ class SurfaceIndex:
         order = np.argsort(morton_codes(p, self.origin, self.extent), kind="stable")
         d2, piece, closest = _query(p, order, self._flat_pieces, self._piece_box, self._node_box,
                                     self.node_child,
-                                    self.node_start, self.node_count, CHUNK)
+                                    self.node_start, self.node_count, CHUNK, lane_count())
         return np.sqrt(d2), self.piece_face[piece], closest
 
 

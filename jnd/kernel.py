@@ -5,8 +5,9 @@ vertex affects about 12 face pairs, the light-independent mode evaluates each un
 and the search evaluates that several times per vertex).  The perceptual formulas are not
 rewritten here: they are :mod:`jnd.perception`'s own functions, compiled (Eq. 7 with one power fewer when
 ``s = 1``, the same numbers: :func:`_masking`).  Queries run in parallel
-over blocks of vertices (``numba.prange``); every vertex is computed on its own with the same
-arithmetic whatever the number of threads, so results are identical to a serial run, bit for bit.
+over blocks of vertices (``numba.prange`` over lanes that share the blocks out as they go,
+:func:`jnd._numba.lane_walk`); every vertex is computed on its own with the same arithmetic whatever the
+number of threads or which thread takes it, so results are identical to a serial run, bit for bit.
 
 A *query* is one vertex with ``K`` displacement directions and ``N`` lights.  Its visibility at a
 displacement magnitude ``d`` is the largest detection probability over every (direction, light,
@@ -83,7 +84,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import perception
-from ._numba import numba
+from ._numba import lane_walk, numba
 
 FLAG_AT_BOUND = 1
 FLAG_JUMP = 2
@@ -880,8 +881,9 @@ def _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
 @numba.njit(parallel=True, cache=True)
 def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
            fixed_lights, independent, normals, t1, t2, alpha_bar, polar_fraction, azimuth,
-           view, cam, model, csf_max, th, precision, upper, method, max_evals, block):
-    """Threshold search for every query, in parallel over blocks of ``block`` queries.
+           view, cam, model, csf_max, th, precision, upper, method, max_evals, block, n_lanes):
+    """Threshold search for every query, in parallel over blocks of ``block`` queries (the threads balanced by
+    :func:`jnd._numba.lane_walk`, ``n_lanes`` from :func:`jnd._numba.lane_count`).
 
     Parameters
     ----------
@@ -907,35 +909,41 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
     out_flag = np.zeros(nq, dtype=np.int64)
     out_evals = np.zeros(nq, dtype=np.int64)
     n_blocks = (nq + block - 1) // block
-    for bi in numba.prange(n_blocks):
-        s, e, qs, lights = _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk)
-        for i in range(s, e):
-            v = vertices[i]
-            m = vertex_ptr[v + 1] - vertex_ptr[v]
-            out_d[i] = upper
-            out_p[i] = 0.0
-            out_flag[i] = FLAG_AT_BOUND
-            if m == 0:
-                out_flag[i] = FLAG_NO_PAIRS | FLAG_AT_BOUND
-                continue
-            n_count = _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
-                                   fixed_t, independent, normals, t1, t2, alpha_bar, polar_fraction, cos_az, sin_az,
-                                   view, cam, model, lights, qs)
-            if n_count == 0:
-                # no pair counts under any light (every face around it unlit, or behind the camera):
-                # invisible whatever the displacement
-                continue
-            if method == METHOD_BISECTION:
-                d, p, flag, ne = _bisection(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max, th,
-                                            precision, upper, max_evals)
-            else:
-                d, p, flag, ne = _first_crossing(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max,
-                                                 th, precision, upper, max_evals, True,
-                                                 _first_step(qs, m, upper, dirs[i], 0.0))
-            out_d[i] = d
-            out_p[i] = p
-            out_flag[i] = flag
-            out_evals[i] = ne
+    taken = np.zeros(n_blocks, dtype=np.bool_)
+    for lane in numba.prange(n_lanes):
+        first, stop, step = lane_walk(lane, n_lanes, n_blocks)
+        for bi in range(first, stop, step):
+            if taken[bi]:
+                break  # the other lane of this segment has it: the rest is done or being done
+            taken[bi] = True
+            s, e, qs, lights = _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk)
+            for i in range(s, e):
+                v = vertices[i]
+                m = vertex_ptr[v + 1] - vertex_ptr[v]
+                out_d[i] = upper
+                out_p[i] = 0.0
+                out_flag[i] = FLAG_AT_BOUND
+                if m == 0:
+                    out_flag[i] = FLAG_NO_PAIRS | FLAG_AT_BOUND
+                    continue
+                n_count = _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair,
+                                       vertex_role, fixed_t, independent, normals, t1, t2, alpha_bar, polar_fraction,
+                                       cos_az, sin_az, view, cam, model, lights, qs)
+                if n_count == 0:
+                    # no pair counts under any light (every face around it unlit, or behind the camera):
+                    # invisible whatever the displacement
+                    continue
+                if method == METHOD_BISECTION:
+                    d, p, flag, ne = _bisection(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max, th,
+                                                precision, upper, max_evals)
+                else:
+                    d, p, flag, ne = _first_crossing(positions[v], dirs[i], m, qs, lights, view, cam, model, csf_max,
+                                                     th, precision, upper, max_evals, True,
+                                                     _first_step(qs, m, upper, dirs[i], 0.0))
+                out_d[i] = d
+                out_p[i] = p
+                out_flag[i] = flag
+                out_evals[i] = ne
     return out_d, out_p, out_flag, out_evals
 
 

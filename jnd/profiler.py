@@ -36,6 +36,7 @@ import numpy as np
 import checks
 
 from . import kernel
+from ._numba import lane_count
 from .directions import DEFAULT_N_TANGENT, field_directions, random_directions, vertex_frames
 from .display import DEFAULT_FOV_DEG, Camera, Display
 from .errors import JndlabError
@@ -507,7 +508,7 @@ class Profiler:
                 self._sens0, topo.vertex_ptr, topo.vertex_pair, topo.vertex_role, fixed, independent, normals, t1,
                 t2, alpha, pattern.polar_fraction, pattern.azimuth_rad, self._view, self._cam, self._model,
                 self._csf_max, options.visibility_threshold, options.precision, upper,
-                _SEARCH_METHODS[options.search], MAX_EVALUATIONS, BLOCK,
+                _SEARCH_METHODS[options.search], MAX_EVALUATIONS, BLOCK, lane_count(),
             )
             d[s:s + CHUNK], p[s:s + CHUNK], flags[s:s + CHUNK], evals[s:s + CHUNK] = res
             if progress is not None:

@@ -142,6 +142,41 @@ def test_parallel_profile_equals_the_serial_one_bit_for_bit(mesh_path, monkeypat
         np.testing.assert_array_equal(a, c)
 
 
+@pytest.mark.parametrize("n_lanes", [2, 4, 6])
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 100])
+def test_lane_walks_compute_every_item_whatever_the_interleaving(n_lanes, n):
+    """jnd._numba.lane_walk's protocol (check ``taken``, mark, compute; stop at an item taken) under random
+    interleavings of the lanes, a check and its mark being separate steps (as two threads can both see an
+    item free): every item is computed, and at most one per segment twice (where the two lanes meet)."""
+    from jnd._numba import lane_walk
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        taken = np.zeros(n, dtype=bool)
+        computed = np.zeros(n, dtype=int)
+        walks = [list(range(*lane_walk(lane, n_lanes, n))) for lane in range(n_lanes)]
+        pos = [0] * n_lanes
+        seen = [None] * n_lanes  # the item a lane has checked free and will mark next
+        live = [lane for lane in range(n_lanes) if walks[lane]]
+        while live:
+            lane = live[rng.integers(len(live))]
+            if seen[lane] is None:
+                item = walks[lane][pos[lane]]
+                if taken[item]:
+                    live.remove(lane)  # the other lane of the segment has it
+                    continue
+                seen[lane] = item
+            else:
+                taken[seen[lane]] = True
+                computed[seen[lane]] += 1
+                seen[lane] = None
+                pos[lane] += 1
+                if pos[lane] == len(walks[lane]):
+                    live.remove(lane)
+        assert np.all(computed >= 1)
+        assert np.count_nonzero(computed > 1) <= n_lanes // 2 and computed.max(initial=1) <= 2
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one numba thread: nothing to compare the serial run with")
 def test_every_shared_mesh_profiles_the_same_serially(meshes_dir):

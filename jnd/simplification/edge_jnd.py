@@ -31,7 +31,7 @@ import functools
 import numpy as np
 
 from .. import kernel
-from .._numba import numba
+from .._numba import lane_count, lane_walk, numba
 from ..display import Camera, Display
 from ..lighting import MIN_ALPHA_BAR, IndependentLights, resolve_light
 from ..perception import PerceptualModel
@@ -163,7 +163,8 @@ class EdgeJnd:
             verts, req_lo, req_hi, np.ascontiguousarray(dst[order]), state.pos, state.faces, state.vf_start, state.vf_count,
             state.pool, self.upper_bound, self.reach, self.fixed, self.independent, self.polar_fraction, self.azimuth,
             self.view, self.cam, self.model_array, self.csf_max, self.threshold, self.precision, self.method,
-            MAX_EVALUATIONS, self.first_step_tangent, np.ascontiguousarray(guess), np.ascontiguousarray(test))
+            MAX_EVALUATIONS, self.first_step_tangent, np.ascontiguousarray(guess), np.ascontiguousarray(test),
+            lane_count())
         out[order] = values
         proved = flags == PROVED_BELOW
         self.last_proved[order] = proved
@@ -359,7 +360,7 @@ def _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
 @numba.njit(parallel=True, cache=True)
 def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool, upper_bound, reach, fixed_lights,
                independent, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, method, max_evals,
-               tangent, guess, test_at):
+               tangent, guess, test_at, n_lanes):
     """Algorithm 1 for every request ``verts[i] -> dst[r]`` (``r`` in ``req_lo[i]:req_hi[i]``), with the
     reach-first try where ``guess[r] >= REACH_GUESS_FRACTION * upper`` and the test where ``test_at[r] > 0``
     (:meth:`EdgeJnd.compute`).
@@ -393,76 +394,84 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
     x_t = kernel._ratio_at(th, model[7])
     x_cert = x_t * (1.0 - kernel.CERT_MARGIN)  # as kernel._first_crossing
     x_acc = kernel._ratio_at(th - precision, model[7])
-    for i in numba.prange(verts.shape[0]):
-        u = verts[i]
-        fs = sorted_faces(vf_start, vf_count, pool, u)
-        normal = np.empty(3)
-        t1 = np.empty(3)
-        t2 = np.empty(3)
-        alpha = _vertex_frame(u, fs, pos, faces, normal, t1, t2)
-        pairs, roles, na0, nb0, sens0 = _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
-        dirs = np.empty((1, 3))
-        if pairs.shape[0] == 0:
+    # every vertex on its own, the threads balanced by lane_walk (``n_lanes``: lane_count())
+    taken = np.zeros(verts.shape[0], dtype=np.bool_)
+    for lane in numba.prange(n_lanes):
+        first, stop, step = lane_walk(lane, n_lanes, verts.shape[0])
+        for i in range(first, stop, step):
+            if taken[i]:
+                break  # the other lane of this segment has it: the rest is done or being done
+            taken[i] = True
+            u = verts[i]
+            fs = sorted_faces(vf_start, vf_count, pool, u)
+            normal = np.empty(3)
+            t1 = np.empty(3)
+            t2 = np.empty(3)
+            alpha = _vertex_frame(u, fs, pos, faces, normal, t1, t2)
+            pairs, roles, na0, nb0, sens0 = _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
+            dirs = np.empty((1, 3))
+            if pairs.shape[0] == 0:
+                for r in range(req_lo[i], req_hi[i]):
+                    length = _norm(pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2])
+                    out[r] = min(upper_bound, reach * length)  # no pair: invisible up to the bound, as kernel.search
+                    flags[r] = kernel.FLAG_NO_PAIRS | kernel.FLAG_AT_BOUND
+                continue
+            lights = np.empty((3, nl))
+            if independent:
+                kernel._independent_lights(normal, t1, t2, alpha, polar_fraction, cos_az, sin_az, lights)
+            else:
+                lights[:, :] = fixed_t
+            m = pairs.shape[0]
+            local = np.arange(m)
+            qs = kernel._alloc(m, nl, 1)
+            n_count = -1  # the state at d = 0, prepared on the first request that needs it (a search never changes it)
             for r in range(req_lo[i], req_hi[i]):
-                length = _norm(pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2])
-                out[r] = min(upper_bound, reach * length)  # no pair: invisible up to the bound, as kernel.search
-                flags[r] = kernel.FLAG_NO_PAIRS | kernel.FLAG_AT_BOUND
-            continue
-        lights = np.empty((3, nl))
-        if independent:
-            kernel._independent_lights(normal, t1, t2, alpha, polar_fraction, cos_az, sin_az, lights)
-        else:
-            lights[:, :] = fixed_t
-        m = pairs.shape[0]
-        local = np.arange(m)
-        qs = kernel._alloc(m, nl, 1)
-        n_count = -1  # the state at d = 0, prepared on the first request that needs it (a search never changes it)
-        for r in range(req_lo[i], req_hi[i]):
-            g0, g1, g2 = pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2]
-            length = _norm(g0, g1, g2)
-            dirs[0, 0], dirs[0, 1], dirs[0, 2] = g0 / length, g1 / length, g2 / length  # as field_directions
-            upper = min(upper_bound, reach * length)  # cost.edge_search_bound
-            if test_at[r] > upper:  # the JND is at most the bound
-                out[r] = test_at[r]
-                flags[r] = PROVED_BELOW
-                continue
-            # the state at d = 0, once per vertex: it does not depend on the direction, and the searches keep it
-            # (kernel._alloc's buffer 0), as they keep the masking terms computed on first use (t0)
-            if n_count < 0:
-                n_count = kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view, cam, qs)
-            if n_count == 0:
-                out[r] = upper  # no pair counts under any light: invisible up to the bound, as kernel.search
-                flags[r] = kernel.FLAG_AT_BOUND
-                continue
-            extra = 0
-            if test_at[r] > 0.0:
-                x_test, _, _ = kernel._evaluate(kernel._VALUE, 0, 0.0, test_at[r], pos[u], dirs, m, qs, lights, view,
-                                                cam, model, csf_max, x_cert)
-                if x_test >= x_t:
+                g0, g1, g2 = pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2]
+                length = _norm(g0, g1, g2)
+                dirs[0, 0], dirs[0, 1], dirs[0, 2] = g0 / length, g1 / length, g2 / length  # as field_directions
+                upper = min(upper_bound, reach * length)  # cost.edge_search_bound
+                if test_at[r] > upper:  # the JND is at most the bound
                     out[r] = test_at[r]
                     flags[r] = PROVED_BELOW
-                    evals[r] = 1
                     continue
-                extra = 1
-            g = guess[r]
-            if method == kernel.METHOD_FIRST_CROSSING and g >= REACH_GUESS_FRACTION * upper:
-                _, fail, bmax = kernel._evaluate(kernel._BOUND, 0, 0.0, upper, pos[u], dirs, m, qs, lights, view, cam,
-                                                 model, csf_max, x_cert)
-                if not fail and bmax < x_acc:
-                    out[r] = upper
+                # the state at d = 0, once per vertex: it does not depend on the direction, and the searches keep it
+                # (kernel._alloc's buffer 0), as they keep the masking terms computed on first use (t0)
+                if n_count < 0:
+                    n_count = kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view,
+                                              cam, qs)
+                if n_count == 0:
+                    out[r] = upper  # no pair counts under any light: invisible up to the bound, as kernel.search
                     flags[r] = kernel.FLAG_AT_BOUND
-                    evals[r] = extra + 1
                     continue
-                extra += 1
-            if method == kernel.METHOD_BISECTION:
-                d, p, flag, ne = kernel._bisection(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
-                                                   precision, upper, max_evals)
-            else:
-                # (no evaluation at the bound: it only sets FLAG_NON_MONOTONE, which costs do not use)
-                d, p, flag, ne = kernel._first_crossing(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
-                                                        precision, upper, max_evals, False,
-                                                        kernel._first_step(qs, m, upper, dirs, tangent))
-            out[r] = d
-            flags[r] = flag
-            evals[r] = ne + extra
+                extra = 0
+                if test_at[r] > 0.0:
+                    x_test, _, _ = kernel._evaluate(kernel._VALUE, 0, 0.0, test_at[r], pos[u], dirs, m, qs, lights,
+                                                    view, cam, model, csf_max, x_cert)
+                    if x_test >= x_t:
+                        out[r] = test_at[r]
+                        flags[r] = PROVED_BELOW
+                        evals[r] = 1
+                        continue
+                    extra = 1
+                g = guess[r]
+                if method == kernel.METHOD_FIRST_CROSSING and g >= REACH_GUESS_FRACTION * upper:
+                    _, fail, bmax = kernel._evaluate(kernel._BOUND, 0, 0.0, upper, pos[u], dirs, m, qs, lights, view,
+                                                     cam, model, csf_max, x_cert)
+                    if not fail and bmax < x_acc:
+                        out[r] = upper
+                        flags[r] = kernel.FLAG_AT_BOUND
+                        evals[r] = extra + 1
+                        continue
+                    extra += 1
+                if method == kernel.METHOD_BISECTION:
+                    d, p, flag, ne = kernel._bisection(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
+                                                       precision, upper, max_evals)
+                else:
+                    # (no evaluation at the bound: it only sets FLAG_NON_MONOTONE, which costs do not use)
+                    d, p, flag, ne = kernel._first_crossing(pos[u], dirs, m, qs, lights, view, cam, model, csf_max, th,
+                                                            precision, upper, max_evals, False,
+                                                            kernel._first_step(qs, m, upper, dirs, tangent))
+                out[r] = d
+                flags[r] = flag
+                evals[r] = ne + extra
     return out, flags, evals
