@@ -122,9 +122,10 @@ FIRST_STEP_OF_EDGE = 0.007
 FIRST_STEP_TANGENT = 0.093
 FIRST_STEP_OF_UPPER = 5e-4
 
-# modes of _pairs_step
+# modes of _evaluate
 _VALUE = 0  # visibility at d1 only
 _BOUND = 2  # ... and the bound over [d0, d1] from the state at d0, and the state at d1 for a later step
+_REACHES = 1  # whether the visibility at d1 reaches a level: as _VALUE, stopping at the first pair that reaches it
 
 _csf = numba.njit(cache=True)(perception.csf_formula)
 
@@ -414,8 +415,11 @@ def _path_bound(ra0, rb0, ra1, rb1, lena0, lena, lenb0, lenb, c_s, c_e, cj, fsig
 def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_cert):
     """One query at ``d1``, every direction: ``(best, fail, bmax)``.
 
-    ``best`` is the largest ratio ``delta_c / T`` (exact) over (direction, pair, light).  In ``_BOUND``
-    mode also: ``bmax`` an upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer
+    ``best`` is the largest ratio ``delta_c / T`` (exact) over (direction, pair, light).  In ``_REACHES`` mode
+    the evaluation stops after the first pair where ``best`` reaches ``x_cert`` (then the level asked about, not
+    the certification margin): ``best >= x_cert`` is then the same answer as in ``_VALUE`` mode, and ``best``
+    is exact only below ``x_cert``.  (Where a displacement is visible one pair shows it, and the rest are not
+    needed: a simplification's test, the search's look at the bound.)  In ``_BOUND`` mode also: ``bmax`` an upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer
     ``cur``), ``fail`` whether it reaches ``x_cert`` (then ``bmax`` is only an estimate of the bound's
     size), and the state at ``d1`` into buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the state at
     ``d = 0``).
@@ -521,6 +525,8 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                     if x > best:
                         best = x
             if not want_bound:
+                if mode == _REACHES and best >= x_cert:
+                    return best, fail, bmax
                 continue
             # -------------------------------------------------------------- the bound over [d0, d1]
             na[nxt, k, j, 0] = ax
@@ -803,7 +809,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
         return t_c, _probability(x_c, beta), flags | FLAG_MAX_EVALS, n_evals
     # found: th - precision <= p(t_c) < th, and nothing below t_c reaches th
     if check_upper and t_c < upper:
-        x_up, _, _ = _evaluate(_VALUE, cur, t_c, upper, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_cert)
+        x_up, _, _ = _evaluate(_REACHES, cur, t_c, upper, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_t)
         n_evals += 1
         if x_up < x_t:
             flags |= FLAG_NON_MONOTONE

@@ -445,8 +445,8 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
                     continue
                 extra = 0
                 if test_at[r] > 0.0:
-                    x_test, _, _ = kernel._evaluate(kernel._VALUE, 0, 0.0, test_at[r], pos[u], dirs, m, qs, lights,
-                                                    view, cam, model, csf_max, x_cert)
+                    x_test, _, _ = kernel._evaluate(kernel._REACHES, 0, 0.0, test_at[r], pos[u], dirs, m, qs,
+                                                    lights, view, cam, model, csf_max, x_t)
                     if x_test >= x_t:
                         out[r] = test_at[r]
                         flags[r] = PROVED_BELOW
