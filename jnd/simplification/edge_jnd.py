@@ -357,6 +357,16 @@ def _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
     return pairs[:w], roles[:w], na0, nb0, sens0
 
 
+@numba.njit(cache=True)
+def _lane_scratch(mmax, nl):
+    """One lane's scratch, reused by every vertex it takes (as ``kernel.search`` reuses one per block of
+    queries: every search fills what it reads): the query's (``kernel._alloc`` for ``mmax`` pairs, ``nl``
+    lights, one direction), pair indices ``0 .. mmax - 1``, lights (3, nl), direction (1, 3), normal and
+    light frame (3,) each.  (A function, so that numba's parallel loop does not hoist it out of the lanes.)"""
+    return (kernel._alloc(mmax, nl, 1), np.arange(mmax), np.empty((3, nl)), np.empty((1, 3)), np.empty(3),
+            np.empty(3), np.empty(3))
+
+
 @numba.njit(parallel=True, cache=True)
 def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool, upper_bound, reach, fixed_lights,
                independent, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, method, max_evals,
@@ -394,9 +404,13 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
     x_t = kernel._ratio_at(th, model[7])
     x_cert = x_t * (1.0 - kernel.CERT_MARGIN)  # as kernel._first_crossing
     x_acc = kernel._ratio_at(th - precision, model[7])
+    mmax = 1  # the most pairs a vertex of this call can have (two per face around it)
+    for i in range(verts.shape[0]):
+        mmax = max(mmax, 2 * vf_count[verts[i]])
     # every vertex on its own, the threads balanced by lane_walk (``n_lanes``: lane_count())
     taken = np.zeros(verts.shape[0], dtype=np.bool_)
     for lane in numba.prange(n_lanes):
+        qs, local, lights, dirs, normal, t1, t2 = _lane_scratch(mmax, nl)
         first, stop, step = lane_walk(lane, n_lanes, verts.shape[0])
         for i in range(first, stop, step):
             if taken[i]:
@@ -404,26 +418,19 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
             taken[i] = True
             u = verts[i]
             fs = sorted_faces(vf_start, vf_count, pool, u)
-            normal = np.empty(3)
-            t1 = np.empty(3)
-            t2 = np.empty(3)
             alpha = _vertex_frame(u, fs, pos, faces, normal, t1, t2)
             pairs, roles, na0, nb0, sens0 = _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
-            dirs = np.empty((1, 3))
             if pairs.shape[0] == 0:
                 for r in range(req_lo[i], req_hi[i]):
                     length = _norm(pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2])
                     out[r] = min(upper_bound, reach * length)  # no pair: invisible up to the bound, as kernel.search
                     flags[r] = kernel.FLAG_NO_PAIRS | kernel.FLAG_AT_BOUND
                 continue
-            lights = np.empty((3, nl))
             if independent:
                 kernel._independent_lights(normal, t1, t2, alpha, polar_fraction, cos_az, sin_az, lights)
             else:
                 lights[:, :] = fixed_t
             m = pairs.shape[0]
-            local = np.arange(m)
-            qs = kernel._alloc(m, nl, 1)
             n_count = -1  # the state at d = 0, prepared on the first request that needs it (a search never changes it)
             for r in range(req_lo[i], req_hi[i]):
                 g0, g1, g2 = pos[dst[r], 0] - pos[u, 0], pos[dst[r], 1] - pos[u, 1], pos[dst[r], 2] - pos[u, 2]
@@ -437,8 +444,8 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
                 # the state at d = 0, once per vertex: it does not depend on the direction, and the searches keep it
                 # (kernel._alloc's buffer 0), as they keep the masking terms computed on first use (t0)
                 if n_count < 0:
-                    n_count = kernel._prepare(u, 1, local, roles, pos, pairs, na0, nb0, sens0, lights, model, view,
-                                              cam, qs)
+                    n_count = kernel._prepare(u, 1, local[:m], roles, pos, pairs, na0, nb0, sens0, lights, model,
+                                              view, cam, qs)
                 if n_count == 0:
                     out[r] = upper  # no pair counts under any light: invisible up to the bound, as kernel.search
                     flags[r] = kernel.FLAG_AT_BOUND
