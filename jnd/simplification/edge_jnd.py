@@ -38,7 +38,7 @@ from ..perception import PerceptualModel
 from ..profiler import MAX_EVALUATIONS, Profiler, csf_upper_bound
 from ..topology import ROLE_A, ROLE_B, ROLE_E0, ROLE_E1
 from .cost import EDGE_REACH
-from .state import MeshState, corner, sorted_faces, twin
+from .state import MeshState, corner, cross, sorted_faces, twin
 
 #: Distinct values of the kernel's flag bit field (``flag_counts``' length).
 _FLAG_VALUES = 2 * kernel.FLAG_BEHIND_CAMERA
@@ -213,12 +213,6 @@ def _by_vertex(src):
 
 
 @numba.njit(cache=True, inline="always")
-def _cross(a0, a1, a2, b0, b1, b2):
-    """numpy's cross product of two 3-vectors, term by term."""
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
-@numba.njit(cache=True, inline="always")
 def _norm(x, y, z):
     return np.sqrt(x * x + y * y + z * z)
 
@@ -227,7 +221,7 @@ def _norm(x, y, z):
 def _face_cross(pos, faces, f, out):
     """``cross(p1 - p0, p2 - p0)`` of face ``f`` (unnormalised, as jnd.topology)."""
     i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-    x, y, z = _cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
+    x, y, z = cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
                      pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
     out[0] = x
     out[1] = y
@@ -237,7 +231,7 @@ def _face_cross(pos, faces, f, out):
 @numba.njit(cache=True)
 def _unit_normal(pos, i0, i1, i2, out):
     """``_normalise(cross(p[i1] - p[i0], p[i2] - p[i0]))`` as jnd.topology.face_normals (zero for a zero cross)."""
-    x, y, z = _cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
+    x, y, z = cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
                      pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
     n = _norm(x, y, z)
     if n > 0.0:
@@ -296,7 +290,7 @@ def _vertex_frame(u, fs, pos, faces, normal, t1, t2):
         a0, a1, a2 = h0 - dot * normal[0], h1 - dot * normal[1], 0.0 - dot * normal[2]
         tn = _norm(a0, a1, a2)
     t1[0], t1[1], t1[2] = a0 / tn, a1 / tn, a2 / tn
-    x, y, z = _cross(normal[0], normal[1], normal[2], t1[0], t1[1], t1[2])
+    x, y, z = cross(normal[0], normal[1], normal[2], t1[0], t1[1], t1[2])
     t2[0], t2[1], t2[2] = x, y, z
     return max(alpha, MIN_ALPHA_BAR)  # as Profiler._query_arrays
 

@@ -35,7 +35,7 @@ import numpy as np
 from .._numba import numba
 from .apply import collapse, influence, requeue_edges
 from .queue import pop, push
-from .state import has_vertex, twin
+from .state import cross, has_vertex, twin
 
 #: :func:`advance` return codes.
 NEED_JNDS = 0   # the request buffer is full: deliver JNDs, then advance again
@@ -59,12 +59,6 @@ def _length(pos, u, v):
     return np.sqrt(x * x + y * y + z * z)
 
 
-@numba.njit(cache=True, inline="always")
-def _cross(a0, a1, a2, b0, b1, b2):
-    """numpy's cross product of two 3-vectors, term by term."""
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
 @numba.njit(cache=True)
 def _flip_free(a, b, p, faces, vf_start, vf_count, pool, pos, normals0):
     """Faces around ``a`` (not containing ``b``) keep their orientation and a non-zero area when ``a`` moves to ``p``.
@@ -83,8 +77,8 @@ def _flip_free(a, b, p, faces, vf_start, vf_count, pool, pos, normals0):
         q0x, q0y, q0z = (p[0], p[1], p[2]) if i0 == a else (o0x, o0y, o0z)
         q1x, q1y, q1z = (p[0], p[1], p[2]) if i1 == a else (o1x, o1y, o1z)
         q2x, q2y, q2z = (p[0], p[1], p[2]) if i2 == a else (o2x, o2y, o2z)
-        nx, ny, nz = _cross(q1x - q0x, q1y - q0y, q1z - q0z, q2x - q0x, q2y - q0y, q2z - q0z)
-        mx, my, mz = _cross(o1x - o0x, o1y - o0y, o1z - o0z, o2x - o0x, o2y - o0y, o2z - o0z)
+        nx, ny, nz = cross(q1x - q0x, q1y - q0y, q1z - q0z, q2x - q0x, q2y - q0y, q2z - q0z)
+        mx, my, mz = cross(o1x - o0x, o1y - o0y, o1z - o0z, o2x - o0x, o2y - o0y, o2z - o0z)
         area_new = np.sqrt(nx * nx + ny * ny + nz * nz)
         area_old = np.sqrt(mx * mx + my * my + mz * mz)
         if not area_new > 1e-12 * area_old:

@@ -122,6 +122,12 @@ class MeshState:
 
 
 @numba.njit(cache=True, inline="always")
+def cross(a0, a1, a2, b0, b1, b2):
+    """numpy's cross product of two 3-vectors, term by term (the same numbers as ``np.cross``)."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@numba.njit(cache=True, inline="always")
 def has_vertex(faces, f, x):
     return faces[f, 0] == x or faces[f, 1] == x or faces[f, 2] == x
 
