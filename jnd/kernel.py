@@ -419,10 +419,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     the evaluation stops after the first pair where ``best`` reaches ``x_cert`` (then the level asked about, not
     the certification margin): ``best >= x_cert`` is then the same answer as in ``_VALUE`` mode, and ``best``
     is exact only below ``x_cert``.  (Where a displacement is visible one pair shows it, and the rest are not
-    needed: a simplification's test, the search's look at the bound.)  In ``_BOUND`` mode also: ``bmax`` an upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer
-    ``cur``), ``fail`` whether it reaches ``x_cert`` (then ``bmax`` is only an estimate of the bound's
-    size), and the state at ``d1`` into buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the state at
-    ``d = 0``).
+    needed: a simplification's test, the search's look at the bound.)  In ``_BOUND`` mode also: ``bmax`` an
+    upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer ``cur``), ``fail`` whether it
+    reaches ``x_cert`` (then ``bmax`` is only an estimate of the bound's size), and the state at ``d1`` into
+    buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the state at ``d = 0``).
 
     The bound of the new contrast is the tighter of two: the luminance box (each face's luminance
     within its end values widened by the arc slack, exact to second order when one face moves), and
