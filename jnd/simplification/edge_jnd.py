@@ -152,8 +152,9 @@ class EdgeJnd:
         if src.size == 0:
             return out
         order, verts, start, end = _by_vertex(src)
-        # The vertices in a fixed random order: the parallel loop gives each thread a contiguous share, and
-        # neighbouring indices cost alike (a subdivided mesh's midpoints follow its original vertices).
+        # The vertices in a fixed random order: the parallel loop cuts them into contiguous segments (two lanes
+        # walk each from either end, jnd._numba.lane_walk), and neighbouring indices cost alike (a subdivided
+        # mesh's midpoints follow its original vertices).
         mix = _mixing_order(verts.size)
         verts, req_lo, req_hi = verts[mix], start[mix], end[mix]
         guess = np.zeros(src.size) if guess is None else np.asarray(guess, dtype=np.float64)[order]
@@ -222,7 +223,7 @@ def _face_cross(pos, faces, f, out):
     """``cross(p1 - p0, p2 - p0)`` of face ``f`` (unnormalised, as jnd.topology)."""
     i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
     x, y, z = cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
-                     pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
+                    pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
     out[0] = x
     out[1] = y
     out[2] = z
@@ -232,7 +233,7 @@ def _face_cross(pos, faces, f, out):
 def _unit_normal(pos, i0, i1, i2, out):
     """``_normalise(cross(p[i1] - p[i0], p[i2] - p[i0]))`` as jnd.topology.face_normals (zero for a zero cross)."""
     x, y, z = cross(pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2],
-                     pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
+                    pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2])
     n = _norm(x, y, z)
     if n > 0.0:
         out[0] = x / n
