@@ -136,4 +136,15 @@ def lane_walk(lane, n_lanes, n):
     return hi - 1, lo - 1, -1
 
 
-__all__ = ["lane_count", "lane_walk", "numba"]
+@numba.njit(cache=True, inline="always")
+def lane_take(taken, i):
+    """Take item ``i`` of a :func:`lane_walk` (``taken`` (n,) bool, shared by the lanes): False when the other
+    lane of its segment has it (the lane stops: the rest of its walk is done or being done), else mark it taken
+    (before computing it) and return True."""
+    if taken[i]:
+        return False
+    taken[i] = True
+    return True
+
+
+__all__ = ["lane_count", "lane_take", "lane_walk", "numba"]

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._numba import lane_count, lane_walk, numba
+from ._numba import lane_count, lane_take, lane_walk, numba
 
 #: Pieces per leaf of the hierarchy.
 LEAF_SIZE = 4
@@ -366,9 +366,8 @@ def _query(points, order, pieces, piece_box, box, child, start, count, chunk, n_
     for lane in numba.prange(n_lanes):  # the chunks shared out as the lanes go (jnd._numba.lane_walk)
         c_first, c_stop, c_step = lane_walk(lane, n_lanes, n_chunks)
         for c in range(c_first, c_stop, c_step):
-            if taken[c]:
-                break  # the other lane of this segment has it: the rest is done or being done
-            taken[c] = True
+            if not lane_take(taken, c):
+                break  # the other lane of this segment has it
             stack = np.empty(256, dtype=np.int64)
             stack_d = np.empty(256)
             hint = -1

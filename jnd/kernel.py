@@ -84,7 +84,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import perception
-from ._numba import lane_walk, numba
+from ._numba import lane_take, lane_walk, numba
 
 FLAG_AT_BOUND = 1
 FLAG_JUMP = 2
@@ -919,9 +919,8 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
     for lane in numba.prange(n_lanes):
         first, stop, step = lane_walk(lane, n_lanes, n_blocks)
         for bi in range(first, stop, step):
-            if taken[bi]:
-                break  # the other lane of this segment has it: the rest is done or being done
-            taken[bi] = True
+            if not lane_take(taken, bi):
+                break  # the other lane of this segment has it
             s, e, qs, lights = _block_setup(bi, block, nq, vertices, vertex_ptr, nl, nk)
             for i in range(s, e):
                 v = vertices[i]

@@ -77,9 +77,12 @@ class Mesh:
         A boolean mask, not ``np.unique``: numpy 2.4's hash-table unique takes 1.2 s for the 1.5 million
         corners of a 250,000-vertex mesh on this project's 2-core machine, the mask 0.01 s.
         """
+        return np.flatnonzero(self._referenced_mask())
+
+    def _referenced_mask(self) -> np.ndarray:
         used = np.zeros(self.n_vertices, dtype=bool)
         used[self.faces.ravel()] = True
-        return np.flatnonzero(used)
+        return used
 
     def referenced_vertices(self) -> np.ndarray:
         """(k, 3) float64: the vertices some face references, in file order (all vertices when there are no faces).
@@ -91,8 +94,7 @@ class Mesh:
         merge = self.__dict__.get("_vertex_merge")  # jnd.topology.merge_vertices, when computed
         if merge is not None and merge.n_referenced == self.n_vertices:
             return self.vertices
-        used = np.zeros(self.n_vertices, dtype=bool)
-        used[self.faces.ravel()] = True
+        used = self._referenced_mask()
         return self.vertices if used.all() else self.vertices[used]
 
     def bounds(self) -> np.ndarray:

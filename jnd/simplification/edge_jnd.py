@@ -31,7 +31,7 @@ import functools
 import numpy as np
 
 from .. import kernel
-from .._numba import lane_count, lane_walk, numba
+from .._numba import lane_count, lane_take, lane_walk, numba
 from ..display import Camera, Display
 from ..lighting import MIN_ALPHA_BAR, IndependentLights, resolve_light
 from ..perception import PerceptualModel
@@ -408,9 +408,8 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
         qs, local, lights, dirs, normal, t1, t2 = _lane_scratch(mmax, nl)
         first, stop, step = lane_walk(lane, n_lanes, verts.shape[0])
         for i in range(first, stop, step):
-            if taken[i]:
-                break  # the other lane of this segment has it: the rest is done or being done
-            taken[i] = True
+            if not lane_take(taken, i):
+                break  # the other lane of this segment has it
             u = verts[i]
             fs = sorted_faces(vf_start, vf_count, pool, u)
             alpha = _vertex_frame(u, fs, pos, faces, normal, t1, t2)
