@@ -38,3 +38,21 @@ def test_a_command_registers_only_itself():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "experiments.cli.mrms" in res.stdout and "experiments.cli.profile" not in res.stdout
+
+
+def test_the_console_entry_returns_mains_status_and_leaves_the_objects_to_the_os(monkeypatch, tmp_path, capsys):
+    import gc
+
+    from experiments.cli import console
+
+    missing = tmp_path / "missing.off"
+    monkeypatch.setattr(sys, "argv", ["jndlab", "mrms", str(missing), str(missing)])
+    assert gc.get_freeze_count() == 0
+    try:
+        status = console()
+        frozen = gc.get_freeze_count()
+    finally:
+        gc.unfreeze()
+    assert status == 2  # main's status for a file that does not exist (experiments/cli/__init__.py)
+    assert "missing.off" in capsys.readouterr().err
+    assert frozen > 0  # gc.freeze() ran: the exit's collections skip these objects

@@ -12,6 +12,7 @@ unless ``JNDLAB_DEBUG=1`` is set.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import signal
@@ -108,5 +109,22 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def console() -> int:
+    """The ``jndlab`` command (and ``python -m experiments.cli``): :func:`main`, then ``gc.freeze()``.
+
+    A process that ends walks every object still alive in the interpreter's last garbage collections,
+    most of them numba's (types, templates, compiled functions: about 68,000 after ``jndlab profile
+    horse.ply``, 0.044 s a collection): 0.13-0.21 s of that whole process (1.52 -> 1.39 s fastest, 1.74 ->
+    1.53 s median of 8 alternated runs), 0.13-0.17 s of ``jndlab mrms bimba.off`` against its near copy
+    (1.36 -> 1.23 s, 1.46 -> 1.29 s).  Frozen, those objects go with
+    the rest of the process's memory to the operating system.  Everything else of the exit still happens:
+    atexit handlers, buffered files flushed and closed, non-daemon threads joined.  A library caller of
+    :func:`main` keeps its collector as it was.
+    """
+    status = main()
+    gc.freeze()
+    return status
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console())
