@@ -29,6 +29,22 @@ internals differ, nothing is replaced and every process starts the whole target,
 ``tests/test_jnd_numba_start.py`` checks that a profile process loads every function without the
 registries and gives the same JNDs as one that starts the whole target.
 
+**Environments without their modules.**  A compiled function's cache entry names, for every numba function
+compiled into it, the module whose globals its *environment* holds (the run-time home of its Python
+constants), and numba's ``environment._rebuild_env`` imports that module to fill them in as the entry loads.
+For the array helpers every jnd function uses (``np.empty``, ``np.zeros``, ``np.arange``) that module is
+``numba.np.arrayobj``, whose import pulls in ``numba.cpython.unicode``, ``numba.cpython.charseq`` and seven
+more of numba's modules: 49-53 ms of every process that loads a cached function (measured, the import alone,
+after starting the runtime and with ``numpy.ma`` already imported), and nothing else on the profile's or the
+MRMS's path imports them.  Compiled code in nopython mode never reads
+those globals (they are frozen into the code as constants when it compiles; its environment's run-time
+constants are the ``consts`` the entry carries), so an environment of one of numba's own modules that is not
+imported yet gets globals holding only the module's ``__name__`` (what numba's ``can_cache`` and pickling
+read); jnd's own modules, and numba's already imported, are rebuilt by numba as before.  (A cache entry
+written in such a process names this module's :func:`_rebuild_env`; loading it imports ``jnd._numba``, as every
+jnd module that compiles code does.)  ``jndlab mrms bimba.off`` against its JND-noise copy, whole process:
+0.965 -> 0.920 s fastest, 1.062 -> 0.979 s median of 10 alternated runs; the profiles hash the same.
+
 **Waiting threads.**  numba's parallel loops run on GNU OpenMP (``libgomp``), whose idle threads
 spin for ``GOMP_SPINCOUNT`` = 300,000 iterations after every parallel call before they sleep.
 Alone on the machine that costs nothing; but when two processes share the cores (two jndlab
@@ -54,6 +70,7 @@ from __future__ import annotations
 
 import os
 import sys
+import weakref
 
 import numba
 
@@ -106,6 +123,41 @@ def _install() -> bool:
 
 #: True when cached functions load without the whole target (see above).
 LAZY_TARGET = _install()
+
+
+def _rebuild_env(modname, consts, env_name):
+    """numba's ``environment._rebuild_env``, without importing one of numba's own modules (see above)."""
+    from numba.core.environment import Environment, lookup_environment
+
+    if not (isinstance(modname, str) and modname.startswith("numba.")) or modname in sys.modules:
+        return _NUMBAS_REBUILD_ENV(modname, consts, env_name)
+    env = lookup_environment(env_name)
+    if env is not None:
+        return env
+    env = Environment({"__name__": modname})
+    env.consts[:] = consts
+    env.env_name = env_name
+    Environment._memo[env_name] = env
+    return env
+
+
+def _install_env() -> bool:
+    """Rebuild environments with :func:`_rebuild_env` (cache entries name it when they load); False (nothing
+    changed) if numba differs."""
+    from numba.core import environment
+
+    if not (callable(getattr(environment, "_rebuild_env", None)) and callable(getattr(environment, "lookup_environment", None))
+            and isinstance(getattr(environment.Environment, "_memo", None), weakref.WeakValueDictionary)):
+        return False
+    global _NUMBAS_REBUILD_ENV
+    _NUMBAS_REBUILD_ENV = environment._rebuild_env
+    environment._rebuild_env = _rebuild_env
+    return True
+
+
+_NUMBAS_REBUILD_ENV = None
+#: True when environments of numba's own modules are rebuilt without importing them (see above).
+LAZY_ENVIRONMENTS = _install_env()
 
 
 def lane_count() -> int:

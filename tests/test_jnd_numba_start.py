@@ -17,7 +17,7 @@ if sys.argv[2] == "whole":
     import numba
     from numba.core.registry import cpu_target
     cpu_target.target_context.refresh()
-from jnd._numba import LAZY_TARGET, numba
+from jnd._numba import LAZY_ENVIRONMENTS, LAZY_TARGET, numba
 from jnd.mesh import load_mesh
 from jnd.profiler import Profiler
 from jnd.warmup import cache_misses
@@ -25,8 +25,9 @@ mesh = load_mesh(sys.argv[1])
 profiler = Profiler(mesh)
 jnd_front = profiler.thresholds(light="front").jnd
 jnd_lights = profiler.thresholds(light="independent", n_lights=8).jnd
-out = {"lazy": LAZY_TARGET, "misses": sum(cache_misses().values()),
+out = {"lazy": LAZY_TARGET and LAZY_ENVIRONMENTS, "misses": sum(cache_misses().values()),
        "arraymath_after_profile": "numba.np.arraymath" in sys.modules,
+       "arrayobj_after_profile": "numba.np.arrayobj" in sys.modules,
        "jnd_sha": hashlib.sha256(jnd_front.tobytes() + jnd_lights.tobytes()).hexdigest(),
        "median_jnd": float(np.nanmedian(jnd_front))}
 add_one = numba.njit(lambda x: x + 1.0)  # not in any cache: numba compiles it, which needs the whole target
@@ -58,6 +59,8 @@ def test_cached_functions_load_without_the_whole_target_and_give_the_same_jnds(m
     assert lazy["misses"] == 0, "numba compiled signatures: run python -m jnd.warmup after editing compiled code"
     assert not lazy["arraymath_after_profile"]  # the profile ran compiled code without numba's registries
     assert whole["arraymath_after_profile"]
+    # the environments of numba's array helpers rebuilt without importing numba.np.arrayobj
+    assert not lazy["arrayobj_after_profile"] and whole["arrayobj_after_profile"]
     assert lazy["jnd_sha"] == whole["jnd_sha"]  # fixed and 8-light JNDs bit for bit the same
     assert lazy["median_jnd"] > 0.0
 
@@ -106,3 +109,44 @@ def test_idle_openmp_threads_spin_briefly_unless_the_user_chose_a_policy(mesh_pa
     assert out == {"spin": SPIN_COUNT, "gomp_loaded_at_import": False, "gomp_loaded_after_profile": True}
     assert _spin_child(mesh_path("bimba.off"), OMP_WAIT_POLICY="ACTIVE")["spin"] is None
     assert _spin_child(mesh_path("bimba.off"), GOMP_SPINCOUNT="77")["spin"] == "77"
+
+
+# A function of the user's, cached by a process whose numba environments jnd._numba rebuilt, loads from that
+# cache in the next process and computes the same; its entry names numba's array helpers too.
+CACHED_MODULE = """
+import numpy as np
+import numba
+
+@numba.njit(cache=True)
+def ramp(n):
+    out = np.zeros(n)
+    for i in range(n):
+        out[i] = np.arange(i + 1).sum()
+    return out
+"""
+CACHE_CHILD = r"""
+import json, sys
+import numpy as np
+from jnd.orientation import _union_with_parity
+_union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1]))  # jnd's cached code, loaded first
+lazy = "numba.np.arrayobj" not in sys.modules
+sys.path.insert(0, sys.argv[1])
+import user_module
+print(json.dumps({"ramp": user_module.ramp(5).tolist(), "hits": sum(user_module.ramp.stats.cache_hits.values()),
+                  "misses": sum(user_module.ramp.stats.cache_misses.values()), "lazy_before": lazy}))
+"""
+
+
+def test_a_cache_written_beside_jnds_environments_loads_in_the_next_process(tmp_path):
+    (tmp_path / "user_module.py").write_text(CACHED_MODULE)
+    runs = []
+    for _ in range(2):
+        res = subprocess.run([sys.executable, "-c", CACHE_CHILD, str(tmp_path)], capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0, res.stderr[-2000:]
+        runs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    # sum(range(i + 1)) for i = 0..4: 0, 1, 3, 6, 10
+    assert runs[0]["lazy_before"] and runs[1]["lazy_before"]  # jnd's function loaded with lazy environments
+    assert runs[0]["ramp"] == runs[1]["ramp"] == [0.0, 1.0, 3.0, 6.0, 10.0]
+    assert runs[0]["misses"] == 1 and runs[0]["hits"] == 0  # compiled and written by the first process
+    assert runs[1]["hits"] == 1 and runs[1]["misses"] == 0  # loaded from that cache by the second
