@@ -36,11 +36,11 @@ For the array helpers every jnd function uses (``np.empty``, ``np.zeros``, ``np.
 ``numba.np.arrayobj``, whose import pulls in ``numba.cpython.unicode``, ``numba.cpython.charseq`` and seven
 more of numba's modules: 49-53 ms of every process that loads a cached function (measured, the import alone,
 after starting the runtime and with ``numpy.ma`` already imported), and nothing else on the profile's or the
-MRMS's path imports them.  Compiled code in nopython mode never reads
-those globals (they are frozen into the code as constants when it compiles; its environment's run-time
-constants are the ``consts`` the entry carries), so an environment of one of numba's own modules that is not
-imported yet gets globals holding only the module's ``__name__`` (what numba's ``can_cache`` and pickling
-read); jnd's own modules, and numba's already imported, are rebuilt by numba as before.  (A cache entry
+MRMS's path imports them.  Compiled code in nopython mode never reads those globals (they are frozen into the
+code as constants when it compiles; its environment's run-time constants are the ``consts`` the entry
+carries), so an environment of one of numba's own modules that is not imported yet gets globals holding only
+the module's ``__name__`` (what numba's ``can_cache`` and pickling read); jnd's own modules, and numba's
+already imported, are rebuilt by numba as before.  (A cache entry
 written in such a process names this module's :func:`_rebuild_env`; loading it imports ``jnd._numba``, as every
 jnd module that compiles code does.)  ``jndlab mrms bimba.off`` against its JND-noise copy, whole process:
 0.965 -> 0.920 s fastest, 1.062 -> 0.979 s median of 10 alternated runs; the profiles hash the same.
@@ -146,7 +146,8 @@ def _install_env() -> bool:
     changed) if numba differs."""
     from numba.core import environment
 
-    if not (callable(getattr(environment, "_rebuild_env", None)) and callable(getattr(environment, "lookup_environment", None))
+    if not (callable(getattr(environment, "_rebuild_env", None))
+            and callable(getattr(environment, "lookup_environment", None))
             and isinstance(getattr(environment.Environment, "_memo", None), weakref.WeakValueDictionary)):
         return False
     global _NUMBAS_REBUILD_ENV

@@ -116,10 +116,9 @@ def console() -> int:
     most of them numba's (types, templates, compiled functions: about 68,000 after ``jndlab profile
     horse.ply``, 0.044 s a collection): 0.13-0.21 s of that whole process (1.52 -> 1.39 s fastest, 1.74 ->
     1.53 s median of 8 alternated runs), 0.13-0.17 s of ``jndlab mrms bimba.off`` against its near copy
-    (1.36 -> 1.23 s, 1.46 -> 1.29 s).  Frozen, those objects go with
-    the rest of the process's memory to the operating system.  Everything else of the exit still happens:
-    atexit handlers, buffered files flushed and closed, non-daemon threads joined.  A library caller of
-    :func:`main` keeps its collector as it was.
+    (1.36 -> 1.23 s, 1.46 -> 1.29 s).  Frozen, those objects go with the rest of the process's memory to the
+    operating system.  Everything else of the exit still happens: atexit handlers, buffered files flushed
+    and closed, non-daemon threads joined.  A library caller of :func:`main` keeps its collector as it was.
     """
     status = main()
     gc.freeze()
