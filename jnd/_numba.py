@@ -40,10 +40,10 @@ MRMS's path imports them.  Compiled code in nopython mode never reads those glob
 code as constants when it compiles; its environment's run-time constants are the ``consts`` the entry
 carries), so an environment of one of numba's own modules that is not imported yet gets globals holding only
 the module's ``__name__`` (what numba's ``can_cache`` and pickling read); jnd's own modules, and numba's
-already imported, are rebuilt by numba as before.  (A cache entry
-written in such a process names this module's :func:`_rebuild_env`; loading it imports ``jnd._numba``, as every
-jnd module that compiles code does.)  ``jndlab mrms bimba.off`` against its JND-noise copy, whole process:
-0.965 -> 0.920 s fastest, 1.062 -> 0.979 s median of 10 alternated runs; the profiles hash the same.
+already imported, are rebuilt by numba as before.  (A cache entry written in such a process names this
+module's :func:`_rebuild_env`; loading it imports ``jnd._numba``, as every jnd module that compiles code
+does.)  ``jndlab mrms bimba.off`` against its JND-noise copy, whole process: 0.965 -> 0.920 s fastest,
+1.062 -> 0.979 s median of 10 alternated runs; the profiles hash the same.
 
 **Waiting threads.**  numba's parallel loops run on GNU OpenMP (``libgomp``), whose idle threads
 spin for ``GOMP_SPINCOUNT`` = 300,000 iterations after every parallel call before they sleep.
