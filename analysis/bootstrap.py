@@ -422,8 +422,12 @@ def run(design: Design, *, csf: CSF, masking: Masking | None, beta_ml: float | N
     beta_corrected = None
     if beta_ml is not None:
         iv["beta"] = interval("beta", beta_ml, beta_sim, reps.beta)
-        beta_corrected = float(beta_ml * math.exp(-iv["beta"]["bias_log"]))
-        info.update(beta_simulated=beta_sim, bias_ratio=float(math.exp(iv["beta"]["bias_log"])))
+        info.update(beta_simulated=beta_sim, beta_replicates_finite=int(iv["beta"]["n"]))
+        # Fewer than 10 replicates whose slope fit stayed inside its bounds give no bias estimate (NaN): the
+        # ML slope is then left uncorrected (``beta`` None), and analysis.fit says so.
+        if math.isfinite(iv["beta"]["bias_log"]):
+            beta_corrected = float(beta_ml * math.exp(-iv["beta"]["bias_log"]))
+            info.update(bias_ratio=float(math.exp(iv["beta"]["bias_log"])))
     failed = int(np.sum(~np.isfinite(reps.csf).all(axis=1) | ~np.isfinite(reps.beta)
                         | (~np.isfinite(reps.gain) if reps.gain is not None else False)))
     info.update(replicates_failed=failed, bands=bands, interval=INTERVAL_METHODS)

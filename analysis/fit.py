@@ -304,6 +304,10 @@ def fit_logs(folder: Folder, options: FitOptions = FitOptions()) -> FitResult:
         warnings.append(f"{len(incomplete)} session(s) not completed are included (their logged trials are valid): "
                         + ", ".join(Path(p).name for p in incomplete))
     slope_info["fitted"] = slope is not None
+    if slope is not None and intervals is not None and intervals.beta is None:
+        warnings.append(f"slope bias not corrected: only {intervals.info['beta_replicates_finite']} of {options.n_boot} "
+                        "simulated experiments gave a slope inside its search bounds (10 needed); [psychometric] holds "
+                        "the maximum-likelihood beta with its profile-likelihood interval")
     if intervals is not None and intervals.info["replicates_failed"]:
         warnings.append(f"{intervals.info['replicates_failed']} of {options.n_boot} simulated experiments could not "
                         "be fitted; the intervals rest on the others")

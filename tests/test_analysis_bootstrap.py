@@ -145,6 +145,23 @@ def test_fit_folder_reports_intervals_with_their_monte_carlo_error(small_panel):
     assert s["bootstrap"]["replicates"] == 60 and s["bootstrap"]["pilot_replicates"] == 15
 
 
+def test_a_slope_the_replicates_cannot_fit_is_left_uncorrected_with_a_warning(tmp_path):
+    """One pilot session, 6 trials per condition: almost every replicate's slope fit ends on its bound.
+
+    (Found by a review: ``jndlab fit`` then stopped with ``psychometric.beta=nan``, writing nothing.)
+    """
+    from sim_logs import write_session
+
+    write_session(tmp_path, "p01", 1, "csf", PerceptualModel(), np.random.default_rng(0), trials=6)
+    res = fit_folder(tmp_path, FitOptions(n_boot=10, seed=0))
+    finite = res.bootstrap.info["beta_replicates_finite"]
+    assert finite < 10 and res.bootstrap.beta is None  # too few replicates for a bias estimate
+    # The ML slope and its profile interval, not NaN.
+    assert res.model.psychometric.beta == res.slope.beta and math.isfinite(res.slope.beta)
+    assert res.slope_info["beta_ci95"] == res.slope.beta_ci
+    assert f"slope bias not corrected: only {finite} of 10 simulated experiments" in " ".join(res.warnings)
+
+
 def test_replicates_are_analysed_like_the_data(small_panel):
     """Feed the data's own thresholds and trials in as one 'replicate': its fits are the data's fits."""
     folder = read_folder(small_panel)
