@@ -228,6 +228,24 @@ def test_trace_jnd_is_the_profile_jnd_and_its_maximum_the_profile_visibility(mes
             assert np.min(np.linalg.norm(prof.vertex_lights(v, light=light) - tr.light, axis=1)) == 0.0
 
 
+def test_the_trace_command_writes_the_figure_and_reports_the_profiles_jnd(mesh_path, tmp_path):
+    """``jndlab profile MESH --trace V -o t.png`` (README); until a review ran it, it wrote the PNG and then
+    stopped with a NameError, exit 1."""
+    import json
+    import subprocess
+    import sys
+
+    png = tmp_path / "t.png"
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "profile", str(mesh_path("cow.obj")), "--trace",
+                          "100", "-o", str(png), "--json"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = json.loads(res.stdout)
+    assert out["orientation"] is not None and out["output"] == str(png)
+    prof = Profiler(mesh_path("cow.obj"))
+    assert out["trace"]["jnd"] == float(prof.thresholds().jnd[100])  # the default (front) light, as the CLI's
+
+
 def test_trace_refuses_an_unreferenced_vertex(mesh_path):
     prof = Profiler(mesh_path("stanford-bunny.obj"))
     unreferenced = int(np.flatnonzero(prof.topology.file_to_merged < 0)[0])

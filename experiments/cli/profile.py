@@ -155,7 +155,7 @@ def _trace(args, profiler, common, out) -> int:
     from analysis.trace_plot import fig_trace
 
     from ..outputs import atomic_write_bytes
-    from .common import print_json
+    from .common import orientation_json, print_json
 
     trace = profiler.trace(args.trace, **common)
     buf = io.BytesIO()
