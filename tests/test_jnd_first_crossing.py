@@ -237,13 +237,14 @@ def test_the_trace_command_writes_the_figure_and_reports_the_profiles_jnd(mesh_p
 
     png = tmp_path / "t.png"
     res = subprocess.run([sys.executable, "-m", "experiments.cli", "profile", str(mesh_path("cow.obj")), "--trace",
-                          "100", "-o", str(png), "--json"], capture_output=True, text=True, timeout=600)
+                          "13", "-o", str(png), "--json"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = json.loads(res.stdout)
     assert out["orientation"] is not None and out["output"] == str(png)
     prof = Profiler(mesh_path("cow.obj"))
-    assert out["trace"]["jnd"] == float(prof.thresholds().jnd[100])  # the default (front) light, as the CLI's
+    res = prof.thresholds()  # the default (front) light, as the CLI's; vertex 13 is lit by it (flags 0)
+    assert res.flags[13] == 0 and out["trace"]["flags"] == 0 and out["trace"]["jnd"] == float(res.jnd[13])
 
 
 def test_trace_refuses_an_unreferenced_vertex(mesh_path):
