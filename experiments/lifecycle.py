@@ -84,7 +84,13 @@ class SessionFiles:
 
     @contextmanager
     def locked(self):
-        """Create the folder and hold an exclusive lock on it for the block."""
+        """Create the folder and hold an exclusive lock on it for the block.
+
+        Folders created here are removed again at the end of the block if they are still empty (a run
+        refused before its first write leaves no ``sub-*/ses-*/beh/`` behind: the BIDS validator counts
+        an empty participant folder missing from ``participants.tsv`` as an error).
+        """
+        created = [p for p in (self.folder, *self.folder.parents) if not p.exists()]
         self.folder.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.folder, os.O_RDONLY)
         try:
@@ -95,6 +101,11 @@ class SessionFiles:
         try:
             yield self
         finally:
+            for p in created:  # deepest first; a folder holding anything stays
+                try:
+                    p.rmdir()
+                except OSError:
+                    break
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 

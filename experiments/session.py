@@ -207,10 +207,10 @@ def run_session(protocol, *, participant: str, data_dir, observer, session: int 
 
 def _session_files(protocol, data_dir, *, participant: str, session: int,
                    new_session: bool) -> tuple[SessionFiles, int]:
-    """The files and number of the session to run: ``data_dir`` checked and created, a folder of the old
-    layout refused, the next free session number with ``new_session``, within the protocol's sessions."""
+    """The files and number of the session to run: ``data_dir`` checked (:meth:`SessionFiles.locked` creates
+    it), a folder of the old layout refused, the next free session number with ``new_session``, within the
+    protocol's sessions."""
     data_dir = check_data_dir(data_dir)
-    data_dir.mkdir(parents=True, exist_ok=True)
     old = old_layout_files(data_dir)
     if old:
         raise LogError(old_layout_message(data_dir, old[0]))

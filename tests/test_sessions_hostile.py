@@ -295,6 +295,23 @@ def test_run_refuses_an_empty_data_dir_and_writes_nothing(small, tmp_path):
         _run(small, "")
 
 
+def test_a_run_refused_before_its_first_write_leaves_no_folder_behind(small, tmp_path):
+    """A masking session for a participant without a completed CSF session is refused inside the session's lock:
+    the ``sub-*/ses-*/beh/`` folders it created go again (the BIDS validator's PARTICIPANT_ID_MISMATCH, found by a
+    review), and so does a data folder it created; folders that were there stay."""
+    masking = Path(__file__).resolve().parents[1] / "protocols" / "masking.toml"
+    data = tmp_path / "data"
+    _run(small, data, session=1)  # participant p1: one CSF session, not all of them
+    before = sorted(p.relative_to(data) for p in data.rglob("*"))
+    line = one_line_error(jndlab("run", masking, "--participant", "p3", "--data-dir", data, "--observer", "simulated"),
+                          "run")
+    assert "participant 'p3' has no completed 'csf' session" in line
+    assert sorted(p.relative_to(data) for p in data.rglob("*")) == before  # no sub-p3
+    fresh = tmp_path / "fresh" / "data"
+    one_line_error(jndlab("run", masking, "--participant", "p3", "--data-dir", fresh, "--observer", "simulated"), "run")
+    assert not fresh.exists() and not fresh.parent.exists()
+
+
 def test_run_names_the_seed_option(small, tmp_path):
     line = one_line_error(jndlab("run", small, "--participant", "p1", "--data-dir", tmp_path / "d", "--seed", "-1"),
                           "run")
