@@ -25,8 +25,9 @@ seals the sidecar (:func:`analysis.log_format.seal`: the metadata's SHA-256 and 
 Resume checks (:func:`existing_session`), before anything on disk is changed: the sidecar is of this
 format and has every key of its kind with a value of its type; its metadata and the TSV are those
 it sealed (an edited field, a TSV deleted, cut or edited is refused in one line); a completed
-session is never run again.  The runner then checks the rows against the session's schedule and
-replays them (:mod:`experiments.yesno`, :mod:`experiments.rating`).
+session is never run again; the protocol file, seed and observer are the session's, and so are the files
+recorded by their SHA-256 (the display calibration; a rating session's meshes).  The runner then checks
+the rows against the session's schedule and replays them (:mod:`experiments.yesno`, :mod:`experiments.rating`).
 """
 
 from __future__ import annotations
@@ -280,9 +281,35 @@ def check_resumable(ctx: SessionContext, sidecar: dict) -> None:
                 hint = " (rerun with the session's --seed)"
             raise LogError(f"{path}: {name}={sidecar.get(name)!r} in the sidecar, {value!r} now{hint}")
     now = json.loads(json.dumps(ctx.observer.to_dict()))
-    if sidecar.get("observer") != now:
-        raise LogError(f"{path}: the session was started with observer {json.dumps(sidecar.get('observer'))[:120]}, "
-                       f"not {json.dumps(now)[:120]} (resume it with the same --observer and --params)")
+    then = sidecar.get("observer")
+    if then != now:
+        differ = "; ".join(f"{k}={a!r} then, {b!r} now" for k, a, b in _differences(then, now, "observer")[:3])
+        raise LogError(f"{path}: the session was started with another observer ({differ}); resume it with the same "
+                       "--observer and --params")
+
+
+def _differences(a, b, prefix: str) -> list[tuple[str, object, object]]:
+    """The dotted keys where two JSON values differ, with both values (the first of a list that differs)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += _differences(a.get(k), b.get(k), f"{prefix}.{k}")
+        return out
+    return [] if a == b else [(prefix, a, b)]
+
+
+def check_same_display(path, sidecar: dict, transfer_dict: dict) -> None:
+    """Refuse to continue a session whose display calibration file changed since it started.
+
+    The protocol's hash covers everything else of the display; the calibration is a file of its own, recorded
+    by its SHA-256 (``display.transfer.sha256``; ``sidecar``: the session's metadata).
+    """
+    then = (sidecar.get("display") or {}).get("transfer", {}).get("sha256")
+    now = transfer_dict.get("sha256")
+    if then != now:
+        file = transfer_dict.get("file") or (sidecar.get("display") or {}).get("transfer", {}).get("file")
+        raise LogError(f"{path}: display.transfer.sha256={then!r} in the sidecar, {now!r} now (the display "
+                       f"calibration {file or ''} changed since the session started: restore it, or pass --new-session)")
 
 
 def add_event(sidecar: dict, event: str, **info) -> None:

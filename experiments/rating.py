@@ -45,7 +45,7 @@ from jnd.errors import JndlabError
 from jnd.mesh import load_mesh
 
 from .design import STREAM_ORDER, STREAM_RATER, rating_schedule, rng_for, trial_rng
-from .lifecycle import base_sidecar, new_sidecar, read_logged, run_trials
+from .lifecycle import base_sidecar, check_same_display, new_sidecar, read_logged, run_trials
 from .logs import RATING_COLUMNS, LogError, iso_utc, utc_now
 from .observers import HumanObserver, SimulatedRater
 from .protocol import file_sha256, transfer_of
@@ -385,6 +385,19 @@ def check_stimulus_files(protocol, schedule) -> None:
                                   f"line {entries[i].line})")
 
 
+def check_same_stimuli(path, meta: dict, entries, schedule) -> None:
+    """Refuse to continue a rating session whose meshes changed since it started (``meta``: its metadata, which
+    holds every mesh's SHA-256): the trials logged and the ones to come would rate different files."""
+    recorded = {s.get("index"): s for s in meta.get("stimuli") or []}
+    for i in sorted({i for i, _, _ in schedule}):
+        for key, file in (("reference_sha256", entries[i].reference_path), ("stimulus_sha256", entries[i].stimulus_path)):
+            then = recorded.get(i, {}).get(key)
+            now = file_sha256(file)
+            if then != now:
+                raise LogError(f"{path}: {file} changed since the session started (stimuli[{i}].{key}={then!r} in the "
+                               f"sidecar, {now!r} now): restore it, or pass --new-session")
+
+
 def new_metadata(ctx, *, schedule, lights, transfer_dict) -> dict:
     """jndlab's metadata of a new rating session (what :func:`experiments.lifecycle.base_sidecar` has, and the design)."""
     p = ctx.protocol
@@ -434,6 +447,8 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
         if sidecar.meta.get("stimulus_list_sha256") != p.stimuli_sha256:
             raise LogError(f"{files.json}: the stimulus list changed since the session started (sha256 "
                            f"{sidecar.meta.get('stimulus_list_sha256')!r} then, {p.stimuli_sha256!r} now)")
+        check_same_display(files.json, sidecar.meta, transfer_dict)
+        check_same_stimuli(files.json, sidecar.meta, p.entries, schedule)
 
     def make_presenter(hooks):
         if isinstance(ctx.observer, HumanObserver):

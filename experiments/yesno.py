@@ -50,7 +50,7 @@ from jnd.errors import JndlabError
 from quest import Quest, QuestRangeWarning
 
 from .design import STREAM_OBSERVER, STREAM_ORDER, rng_for, trial_rng, yesno_schedule
-from .lifecycle import base_sidecar, new_sidecar, read_logged, run_trials
+from .lifecycle import base_sidecar, check_same_display, new_sidecar, read_logged, run_trials
 from .logs import YESNO_COLUMNS, LogError, iso_utc, utc_now
 from .observers import HumanObserver, SimulatedObserver
 from .protocol import CsfProtocol, MaskingProtocol, transfer_of
@@ -609,6 +609,8 @@ def run_yesno(ctx) -> tuple[str, int, int, int]:
     """Run or resume a Yes/No session (see :mod:`experiments.session`); returns ``(state, n_logged, n_planned, n_run)``."""
     p, files = ctx.protocol, ctx.files
     transfer, transfer_dict = transfer_of(p)
+    if ctx.resumed:
+        check_same_display(files.json, ctx.existing.meta, transfer_dict)
     plans, csf_thr = session_conditions(ctx)
     schedule = yesno_schedule([c.id for c in plans], [c.dummy for c in plans], [c.n_trials for c in plans],
                               order=p.session.order, rng=rng_for(ctx.key, ctx.seed, STREAM_ORDER))

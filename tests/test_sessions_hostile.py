@@ -165,6 +165,31 @@ def _copy(panel, tmp_path) -> Path:
     return Path(shutil.copytree(panel, tmp_path / "d"))
 
 
+def test_resume_refuses_a_display_calibration_that_changed(small, tmp_path):
+    """The calibration file is recorded by its SHA-256 (``display.transfer.sha256``); the protocol's own hash does not
+    cover it (found by a review: a resume with tripled luminances went through)."""
+    cal = tmp_path / "display.json"
+    cal.write_text(json.dumps({"schema_version": 1, "format": "jndlab-display-calibration", "bits": 8,
+                               "codes": [0, 128, 255], "luminance_cd_m2": [1.0, 10.0, 100.0]}))
+    protocol = tmp_path / "cal.toml"
+    protocol.write_text(SMALL + '\n[display]\ncalibration = "display.json"\n', encoding="utf-8")
+    data = tmp_path / "data"
+
+    def stop_at_3(event, info):
+        if event == "logged" and info["trial"] == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _run(protocol, data, progress=stop_at_3)
+    cal.write_text(cal.read_text().replace("[1.0, 10.0, 100.0]", "[3.0, 30.0, 300.0]"))
+    before = checksums(data)
+    with pytest.raises(LogError, match=r"_beh.json: display.transfer.sha256='[0-9a-f]{64}' in the sidecar, "
+                                       r"'[0-9a-f]{64}' now \(the display calibration .*display.json changed since the "
+                                       r"session started: restore it, or pass --new-session\)"):
+        _run(protocol, data)
+    assert checksums(data) == before
+
+
 def test_a_copied_participant_is_refused_not_counted_twice(panel, tmp_path):
     root = _copy(panel, tmp_path)
     shutil.copytree(root / "sub-p01", root / "sub-p03")  # the files inside still say sub-p01

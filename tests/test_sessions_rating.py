@@ -10,7 +10,7 @@ import pytest
 
 from analysis.log_format import column
 from experiments.design import rating_schedule, rng_for
-from experiments.logs import RATING_COLUMNS, columns_dict, read_rows, read_tsv
+from experiments.logs import RATING_COLUMNS, LogError, columns_dict, read_rows, read_tsv
 from experiments.observers import SimulatedRater
 from experiments.protocol import load_protocol
 from experiments.rating import RatingGate, orbit
@@ -170,6 +170,22 @@ def test_rating_session_resumes_after_a_crash(validation, tmp_path):
     rows = lambda p: [{k: v for k, v in r.items() if k not in drop} for r in read_rows(p, RATING_COLUMNS).rows]  # noqa
     assert rows(resumed.tsv) == rows(result.tsv)
     assert (tmp_path / "sub-r01" / "ses-1" / "beh" / (resumed.tsv.name + ".truncated-1")).is_file()
+
+
+def test_resume_refuses_a_mesh_that_changed_since_the_session_started(validation, tmp_path):
+    """The sidecar holds every mesh's SHA-256; a noisy copy regenerated between a crash and the resume would have
+    the logged and the coming trials rate different files (found by a review: the resume went through)."""
+    protocol, _ = validation
+    again = run_session(protocol, participant="r04", data_dir=tmp_path, observer="simulated")
+    crash_after(again, 1)
+    changed = protocol.parent / "ref0-uniform-1.obj"
+    changed.write_text(changed.read_text() + "# regenerated\n")
+    before = again.tsv.read_bytes(), again.json.read_bytes()
+    with pytest.raises(LogError, match=r"_beh.json: .*ref0-uniform-1.obj changed since the session started "
+                                       r"\(stimuli\[\d+\].stimulus_sha256='[0-9a-f]{64}' in the sidecar, '[0-9a-f]{64}' "
+                                       r"now\): restore it, or pass --new-session"):
+        run_session(protocol, participant="r04", data_dir=tmp_path, observer="simulated")
+    assert (again.tsv.read_bytes(), again.json.read_bytes()) == before  # nothing written
 
 
 def test_second_session_uses_the_other_light(mesh_path, tmp_path):

@@ -254,7 +254,10 @@ def test_resume_refuses_a_log_of_another_schedule(small, tmp_path):
 
 @pytest.mark.parametrize("change, message", [
     ({"seed": 1}, r"seed=0 in the sidecar, 1 now \(rerun with the session's --seed\)"),
-    ({"observer": SimulatedObserver(false_alarm_rate=0.1)}, r"was started with observer .* same --observer and --params"),
+    # the key that differs is named (a review found two identical 120-character cuts of the observers' JSON)
+    ({"observer": SimulatedObserver(false_alarm_rate=0.1)},
+     r"was started with another observer \(observer.false_alarm_rate=0.03 then, 0.1 now\); resume it with the same "
+     r"--observer and --params"),
 ])
 def test_resume_refuses_another_seed_or_observer(small, tmp_path, change, message):
     r = run_session(small, participant="p1", data_dir=tmp_path, observer="simulated")
