@@ -136,9 +136,24 @@ def find_old_sessions(data_dir) -> list[OldSession]:
             current = moved_tsv if moved_tsv.exists() else None  # moved by an interrupted conversion, or never written
         if new_json.is_symlink() or (new_json.exists() and not new_json.is_file()):
             raise LogError(f"{new_json}: not a regular file; nothing was converted")
+        if new_json.exists() and not _written_by_this_conversion(new_json, root, folder, stem):
+            raise LogError(f"{new_json}: already exists beside the sidecar to convert there, {js}; nothing was "
+                           "converted (move it away)")
         fragments = tuple(sorted(folder.glob(f"{stem}.tsv.truncated-*")))
         out.append(OldSession(folder, stem, sidecar, sidecar_bytes, current, fragments))
     return out
+
+
+def _written_by_this_conversion(new_json: Path, root: Path, folder: Path, stem: str) -> bool:
+    """Whether ``new_json`` is the new sidecar an interrupted conversion of this same session wrote (its history
+    ends with the ``upgraded`` event naming this session's original sidecar), which a new run may replace."""
+    try:
+        history = json.loads(new_json.read_bytes())[METADATA_KEY]["history"]
+        last = history[-1]
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return False
+    original = ORIGINALS / folder.relative_to(root) / f"{stem}.json"
+    return isinstance(last, dict) and last.get("event") == "upgraded" and last.get("original_sidecar") == str(original)
 
 
 def _protocol_texts(paths) -> dict[str, bytes]:

@@ -164,6 +164,20 @@ def test_upgrade_checks_every_session_before_converting_any(old):
     assert checksums(old) == before
 
 
+def test_a_file_already_where_a_new_sidecar_goes_is_refused_not_replaced(old):
+    """Found by a review: a user's file at ``beh/<stem>.json`` was overwritten by the conversion, and lost."""
+    session = old / "sub-f01" / "ses-1"
+    mine = session / "beh" / "sub-f01_ses-1_task-csf_beh.json"
+    mine.parent.mkdir()
+    mine.write_text("mine")
+    before = checksums(old)
+    res = jndlab("upgrade-data", old)
+    assert res.returncode == 2 and res.stderr.splitlines() == [
+        f"jndlab upgrade-data: error: {mine}: already exists beside the sidecar to convert there, "
+        f"{session / mine.name}; nothing was converted (move it away)"]
+    assert checksums(old) == before
+
+
 def test_without_its_protocol_file_the_instructions_are_left_out_and_said(old):
     report = upgrade(old)  # the sidecars' protocol_file paths are those of a temporary folder, gone
     assert len(report.without_instructions) == 4 and "have no Instructions" in report.summary()
