@@ -181,6 +181,7 @@ def load_mesh(path, *, orient: bool = True) -> Mesh:
     elif suffix == ".off":
         vertices, faces = _read_off(data, path)
     else:
+        _check_stl(data, path)
         vertices, faces = _read_with_trimesh(data, suffix, path)
     del data
     mesh = validate(Mesh(vertices, faces, str(path)))
@@ -277,7 +278,7 @@ def _read_off(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
         return fast
     words = [ln.split("#", 1)[0].split() for ln in text.splitlines()]
     words = [w for w in words if w]
-    if not words or not words[0][0].upper().startswith("OFF"):
+    if not words or not words[0][0].upper().endswith("OFF"):
         raise MeshError(f"{path}: not an OFF file (the first word must be OFF)")
     if words[0][0].upper() != "OFF":
         raise MeshError(f"{path}: only plain OFF is supported, not {words[0][0]!r}")
@@ -286,11 +287,18 @@ def _read_off(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         nv, nf = int(counts[0]), int(counts[1])
         vertices = np.array([w[:3] for w in body[:nv]], dtype=np.float64)
-        polygons = [[int(x) for x in w[1:1 + int(w[0])]] for w in body[nv:nv + nf]]
+        faces = body[nv:nv + nf]
+        polygons = [[int(x) for x in w[1:1 + int(w[0])]] for w in faces]
         if vertices.shape != (nv, 3) or len(polygons) != nf or any(len(p) < 3 for p in polygons):
             raise ValueError
     except (IndexError, ValueError):
         raise MeshError(f"{path}: malformed OFF file (counts, vertices or faces do not match the header)") from None
+    short = next((k for k, (w, p) in enumerate(zip(faces, polygons)) if len(p) != int(w[0])), None)
+    if short is not None:
+        raise MeshError(f"{path}: face {short} declares {faces[short][0]} corners but lists {len(polygons[short])}")
+    if len(body) > nv + nf:
+        raise MeshError(f"{path}: {len(body) - nv - nf} line(s) after the {nv} vertices and {nf} faces its header "
+                        "counts (the counts are wrong, or the file holds more than one mesh)")
     bad = next((i for p in polygons for i in p if not 0 <= i < nv), None)
     if bad is not None:
         raise MeshError(f"{path}: face indices must be in [0, {nv - 1}], found {bad}")
@@ -342,6 +350,19 @@ def _short(path: Path):
                      "match the data)")
 
 
+def _ascii_values(values: np.ndarray, ply_type: str, path: Path) -> np.ndarray:
+    """ASCII values (float64) as their property's type; an integer type takes whole numbers in its range only
+    (a cast would truncate ``3.7`` to 3 and wrap ``300`` to 44 silently)."""
+    dtype = np.dtype(_PLY_TYPES[ply_type])
+    if dtype.kind in "iu" and values.size:
+        info = np.iinfo(dtype)
+        bad = ~((values == np.floor(values)) & (values >= info.min) & (values <= info.max))
+        if np.any(bad):
+            raise MeshError(f"{path}: PLY value {float(values[bad][0])!r} of a property of type {ply_type} (whole numbers "
+                            f"from {info.min} to {info.max})")
+    return values.astype(dtype)
+
+
 def _read_ascii_element(words: list, k: int, count: int, props, path: Path):
     """One element of an ASCII PLY from ``words[k:]``: ``({property: values}, next k)``."""
     n_scalar = len(props)
@@ -350,7 +371,7 @@ def _read_ascii_element(words: list, k: int, count: int, props, path: Path):
         if len(block) < count * n_scalar:
             raise _short(path)
         table = np.array(block, dtype=np.float64).reshape(count, n_scalar)
-        return {p[-1]: table[:, j].astype(_PLY_TYPES[p[0]]) for j, p in enumerate(props)}, k + count * n_scalar
+        return {p[-1]: _ascii_values(table[:, j], p[0], path) for j, p in enumerate(props)}, k + count * n_scalar
     if len(props) == 1 and count:  # faces: try one list length for all
         try:
             c = int(words[k])
@@ -360,7 +381,7 @@ def _read_ascii_element(words: list, k: int, count: int, props, path: Path):
         if c >= 0 and len(block) == count * (c + 1):
             table = np.array(block, dtype=np.float64).reshape(count, c + 1)
             if np.all(table[:, 0] == c):
-                return {props[0][-1]: table[:, 1:].astype(_PLY_TYPES[props[0][2]])}, k + count * (c + 1)
+                return {props[0][-1]: _ascii_values(table[:, 1:], props[0][2], path)}, k + count * (c + 1)
     cols: dict[str, list] = {p[-1]: [] for p in props}
     for _ in range(count):
         for p in props:
@@ -368,12 +389,12 @@ def _read_ascii_element(words: list, k: int, count: int, props, path: Path):
                 n = int(words[k])
                 if n < 0 or k + 1 + n > len(words):
                     raise _short(path)
-                cols[p[-1]].append(np.array(words[k + 1:k + 1 + n], dtype=np.float64).astype(_PLY_TYPES[p[2]]))
+                cols[p[-1]].append(_ascii_values(np.array(words[k + 1:k + 1 + n], dtype=np.float64), p[2], path))
                 k += 1 + n
             else:
                 cols[p[-1]].append(float(words[k]))
                 k += 1
-    return {p[-1]: (cols[p[-1]] if p[0] == "list" else np.array(cols[p[-1]]).astype(_PLY_TYPES[p[0]]))
+    return {p[-1]: (cols[p[-1]] if p[0] == "list" else _ascii_values(np.array(cols[p[-1]], dtype=np.float64), p[0], path))
             for p in props}, k
 
 
@@ -433,7 +454,8 @@ def read_ply_elements(data: bytes, path) -> dict[str, dict[str, object]]:
     Scalar properties come back as ``(count,)`` arrays; a list property as a ``(count, c)`` array
     when every list has the same length ``c`` (triangles), else as a list of arrays.  ASCII and both
     binary byte orders are read.  The data must hold exactly what the header's element counts say:
-    fewer values (truncated) or, in ASCII, values left over are a :class:`MeshError`.
+    fewer values (truncated) or values left over (in binary, bytes other than a final line break) are a
+    :class:`MeshError`, and so is an ASCII value that its integer property's type cannot hold.
     """
     path = Path(path)
     if data.startswith(_BOM):
@@ -453,6 +475,9 @@ def read_ply_elements(data: bytes, path) -> dict[str, dict[str, object]]:
             endian = "<" if fmt == "binary_little_endian" else ">"
             for name, count, props in elements:
                 out[name], pos = _read_binary_element(data, pos, count, props, endian, path)
+            if data[pos:].strip(b" \t\r\n"):
+                raise MeshError(f"{path}: the PLY data has {len(data) - pos} bytes more than its header's element "
+                                f"counts ({', '.join(f'{n} {c}' for n, c, _ in elements)}) describe")
     except (IndexError, ValueError, OverflowError) as exc:
         if isinstance(exc, MeshError):
             raise
@@ -473,7 +498,7 @@ def _read_ply(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
         lists = next((v for v in strips.values() if isinstance(v, list) or getattr(v, "ndim", 1) == 2), None)
         if lists is None:
             raise MeshError(f"{path}: the tristrips element has no list of vertex indices")
-        flat = np.concatenate([np.append(np.asarray(s, dtype=np.int64), -1) for s in lists]) if len(lists) else \
+        flat = np.concatenate([np.append(_whole(s, path), -1) for s in lists]) if len(lists) else \
             np.zeros(0, np.int64)
         return vertices, _strips_to_triangles(flat)
     face = elements.get("face")
@@ -484,11 +509,11 @@ def _read_ply(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
     if idx is None:
         raise MeshError(f"{path}: the face element has no vertex_indices list")
     if isinstance(idx, list):
-        polygons = [np.asarray(p, dtype=np.int64) for p in idx]
+        polygons = [_whole(p, path) for p in idx]
         if any(p.size < 3 for p in polygons):
             raise MeshError(f"{path}: a face has fewer than three vertices")
         return vertices, _fan([p.tolist() for p in polygons])
-    idx = np.asarray(idx, dtype=np.int64)
+    idx = _whole(idx, path)
     if idx.shape[1] < 3:
         raise MeshError(f"{path}: faces have {idx.shape[1]} vertices; at least three are needed")
     if idx.shape[1] == 3:
@@ -496,6 +521,16 @@ def _read_ply(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
     fan = np.arange(1, idx.shape[1] - 1)
     tris = np.stack([np.repeat(idx[:, :1], fan.size, axis=1), idx[:, fan], idx[:, fan + 1]], axis=2)
     return vertices, tris.reshape(-1, 3)
+
+
+def _whole(indices, path: Path) -> np.ndarray:
+    """Vertex indices as int64; indices stored in a float property must be whole numbers (not truncated)."""
+    a = np.asarray(indices)
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) | (a != np.floor(a))
+        if np.any(bad):
+            raise MeshError(f"{path}: vertex index {float(a[bad][0]):.9g} in the faces: indices must be whole numbers")
+    return a.astype(np.int64)
 
 
 def read_vertex_property(path, name: str) -> np.ndarray:
@@ -543,6 +578,21 @@ def _strips_to_triangles(strips: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- trimesh (PLY, STL)
+
+
+def _check_stl(data: bytes, path: Path) -> None:
+    """An STL that is not ASCII (``solid ... facet``) must be a binary STL of the size its triangle count says
+    (84 + 50 n bytes); trimesh would otherwise try its ASCII reader on the bytes and fail with an unrelated error."""
+    if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
+        return
+    if data.lstrip()[:5].lower() == b"solid" and b"facet" in data:
+        return
+    if len(data) < 84:
+        raise MeshError(f"{path}: not an STL file ({len(data)} bytes: neither ASCII 'solid ... facet' nor a binary "
+                        "STL's 84-byte header)")
+    n = int.from_bytes(data[80:84], "little")
+    raise MeshError(f"{path}: a binary STL whose header says {n} triangles ({84 + 50 * n} bytes), in a file of "
+                    f"{len(data)} bytes (truncated, or not an STL file)")
 
 
 def _read_with_trimesh(data: bytes, suffix: str, path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -67,14 +68,34 @@ BAD_MESHES = {
     "points.ply": (PLY_HEAD.format(nv=3) + "end_header\n0 0 0\n1 0 0\n0 1 0\n", "has no faces (a PLY point cloud"),
     "empty-faces.ply": (PLY_HEAD.format(nv=3) + "element face 0\nproperty list uchar int vertex_indices\n"
                         "end_header\n0 0 0\n1 0 0\n0 1 0\n", "has no faces"),
+    # Found by a review (each was read without a word, its extra or damaged data dropped or truncated):
+    "faces-long.off": ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n",
+                       "2 line(s) after the 4 vertices and 2 faces its header counts"),
+    "corners-short.off": ("OFF\n4 1 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n5 0 1 2\n", "face 0 declares 5 corners but lists 3"),
+    "colours.off": ("COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
+                    "only plain OFF is supported, not 'COFF'"),
+    "fraction-index.ply": (PLY_HEAD.format(nv=4) + "element face 2\nproperty list uchar float vertex_indices\n"
+                           "end_header\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 3.5 2\n",
+                           "vertex index 3.5 in the faces: indices must be whole numbers"),
+    "fraction-int.ply": (PLY_HEAD.format(nv=3) + "element face 1\nproperty list uchar int vertex_indices\n"
+                         "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2.5\n", "PLY value 2.5 of a property of type int"),
+    # binary: the header says 1 face, the data holds 2
+    "counts-long-binary.ply": ((PLY_HEAD.format(nv=3).replace("ascii", "binary_little_endian") + "element face 1\n"
+                                "property list uchar int vertex_indices\nend_header\n").encode()
+                               + struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0) + 2 * struct.pack("<B3i", 3, 0, 1, 2),
+                               "13 bytes more than its header's element counts (vertex 3, face 1)"),
+    # binary STL: the header counts 10 triangles, the file holds 1 (trimesh's ASCII fallback then named a module)
+    "count-wrong.stl": (bytes(80) + struct.pack("<I", 10) + struct.pack("<12fH", *([0.0] * 3), 0, 0, 0, 1, 0, 0, 0, 1,
+                                                                          0, 0),
+                        "a binary STL whose header says 10 triangles (584 bytes), in a file of 134 bytes"),
 }
 
 
 @pytest.mark.parametrize("name", sorted(BAD_MESHES))
 def test_bad_mesh_files(tmp_path, name):
-    text, says = BAD_MESHES[name]
+    content, says = BAD_MESHES[name]
     path = tmp_path / name
-    path.write_text(text)
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
     for command in (["profile", path, "-o", tmp_path / "out.ply"], ["render", path, "-o", tmp_path / "out.png"]):
         assert_refused(tmp_path, command, names=path, says=says)
 
