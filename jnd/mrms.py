@@ -103,6 +103,9 @@ def sample_surface(mesh: Mesh, n_samples: int, rng: np.random.Generator) -> tupl
     total = float(area.sum())
     if not total > 0:
         raise ValueError(f"{mesh.source}: the surface has zero area; it cannot be sampled")
+    if not np.isfinite(total):
+        raise ValueError(f"{mesh.source}: the surface's area overflows double precision (coordinates up to "
+                         f"{float(np.max(np.abs(mesh.vertices))):.3g}); rescale the mesh")
     m = area.shape[0]
     # Per-face random numbers are drawn first, one fixed set per face, so that a change in one
     # face's count (a small change of the geometry) changes only that face's samples.
@@ -256,6 +259,10 @@ def mrms(a: Mesh, b: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0) -
     MrmsResult
     """
     n_samples = _check_samples(n_samples)
+    from .profiler import check_geometry
+
+    check_geometry(a)  # coordinates whose squared distances stay in double precision
+    check_geometry(b)
 
     def prepare(source: Mesh, target: Mesh):
         return sample_surface(source, n_samples, np.random.default_rng(seed))[0], surface_index(target)
@@ -304,6 +311,9 @@ class MrmsReference:
 
     def __init__(self, reference: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
                  index: SurfaceIndex | None = None) -> None:
+        from .profiler import check_geometry
+
+        check_geometry(reference)
         self.reference = reference
         self.n_samples = _check_samples(n_samples)
         self.seed = int(seed)
@@ -337,6 +347,9 @@ class MrmsReference:
         ``to_reference`` is :meth:`one_sided_to_reference` of this same ``other``, when already
         computed (the result is then the same, without computing that side again).
         """
+        from .profiler import check_geometry
+
+        check_geometry(other)
         ab = one_sided_rms(self.samples, other)
         ba = self.one_sided_to_reference(other) if to_reference is None else to_reference
         diag = self.diagonal(other)

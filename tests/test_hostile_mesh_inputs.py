@@ -100,6 +100,17 @@ def test_bad_mesh_files(tmp_path, name):
         assert_refused(tmp_path, command, names=path, says=says)
 
 
+def test_mrms_refuses_coordinates_whose_distances_overflow(tmp_path):
+    """Found by a review: ``mrms`` printed about 20 RuntimeWarnings, then numpy's 'zero-size array to reduction
+    operation maximum'; the bound is the profile's (jnd.profiler.DIAGONAL_RANGE)."""
+    small = tmp_path / "small.obj"
+    small.write_text(TRI + "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    huge = tmp_path / "huge.obj"
+    huge.write_text(TRI.replace(" 1", " 1e200") + "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    assert_refused(tmp_path, ["mrms", small, huge, "--samples", "1000"], names=huge,
+                   says="bounding-box diagonal 1.73e+200 model units is outside [1e-100, 1e+100]")
+
+
 def test_obj_with_a_utf8_bom_is_read(tmp_path):
     plain = tmp_path / "plain.obj"
     plain.write_text(TRI + "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
