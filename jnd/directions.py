@@ -68,7 +68,13 @@ def field_directions(topology: Topology, field, *, source: str = "direction fiel
     # the first file vertex of each merged vertex: assign in reverse so the lowest index wins
     first[topology.file_to_merged[ids[::-1]]] = ids[::-1]
     g = f[first]
-    norm = np.linalg.norm(g, axis=1)
+    with np.errstate(over="ignore"):
+        norm = np.linalg.norm(g, axis=1)
+    big = ((norm == 0) | np.isinf(norm)) & np.isfinite(g).all(axis=1) & (g != 0).any(axis=1)
+    if np.any(big):  # finite, non-zero, but the squares overflow or underflow: scaled by the largest component
+        g = g.copy()
+        g[big] /= np.max(np.abs(g[big]), axis=1, keepdims=True)
+        norm[big] = np.linalg.norm(g[big], axis=1)
     bad = ~np.isfinite(norm) | (norm == 0)
     if np.any(bad):
         k = int(first[np.flatnonzero(bad)[0]])

@@ -76,6 +76,34 @@ def test_bad_options_are_refused_before_computing(tmp_path, mesh_path, args, nee
     assert listing(tmp_path) == before
 
 
+@pytest.mark.parametrize("name, values, needle", [
+    # found by a review: a string array stopped with numpy's "could not convert string to float", complex and bool
+    # ones were taken as directions, and the shape and non-finite messages named a "direction field"
+    ("str", np.array([["a", "b", "c"]] * 2903), "holds str32 values; expected real numbers"),
+    ("complex", np.ones((2903, 3), complex), "holds complex128 values; expected real numbers"),
+    ("bool", np.ones((2903, 3), bool), "holds bool values; expected real numbers"),
+    ("shape", np.ones((3, 3)), "expected shape (2903, 3), one direction per mesh vertex, got (3, 3)"),
+    ("nan", np.where(np.arange(2903)[:, None] == 7, np.nan, np.ones((2903, 3))),
+     "1 directions are zero or not finite (first at vertex 7: [nan, nan, nan])"),
+])
+def test_a_bad_direction_file_is_named(tmp_path, mesh_path, name, values, needle):
+    field = tmp_path / f"{name}.npy"
+    np.save(field, values)
+    before = listing(tmp_path)
+    refused(jndlab("profile", mesh_path("cow.obj"), "-o", tmp_path / "o.npy", "--direction", field),
+            f"--direction {field}: {needle}")
+    assert listing(tmp_path) == before
+
+
+def test_directions_whose_squares_overflow_or_underflow_are_the_unit_vectors_they_point_along(mesh_path):
+    """1e300 and 1e-200 components (finite, non-zero): the norm would overflow to inf or underflow to 0."""
+    prof = Profiler(mesh_path("cow.obj"))
+    unit = np.tile([0.0, 0.6, 0.8], (prof.topology.file_to_merged.shape[0], 1))
+    ref = prof.directions(unit)
+    for scale in (1e300, 1e-200):
+        np.testing.assert_allclose(prof.directions(unit * scale), ref, rtol=1e-15, atol=0)
+
+
 def test_output_checked_before_the_mesh_is_even_read(tmp_path):
     # the mesh is garbage: were it read first, the error would be about it
     bad_mesh = tmp_path / "bad.off"

@@ -67,9 +67,13 @@ def _direction(args):
 
     checks.input_file("--direction", path)
     try:
-        return np.load(path, allow_pickle=False)
+        field = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise ValueError(f"--direction {d}: cannot read as a .npy array ({exc})") from None
+    if not isinstance(field, np.ndarray) or field.dtype.kind not in "iuf":
+        kind = getattr(getattr(field, "dtype", None), "name", type(field).__name__)
+        raise ValueError(f"--direction {d}: holds {kind} values; expected real numbers, an (n, 3) array of directions")
+    return field
 
 
 def _output(args) -> Path:
@@ -87,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import checks
+    from jnd.directions import field_directions
     from jnd.profiler import MEMORY_LIMIT_BYTES, check_geometry
 
     from ..outputs import write_values
@@ -99,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
     mesh = load_mesh_arg(args)
     options.upper_bound_for(check_geometry(mesh), name="--upper-bound")
     profiler = profiler_from_args(args, mesh)
+    if isinstance(direction, np.ndarray):  # checked here to name the file: shape, zero or non-finite rows
+        field_directions(profiler.topology, direction, source=f"--direction {args.direction}")
     if args.trace is not None:
         n_file = profiler.topology.file_to_merged.shape[0]
         if args.trace >= n_file:
