@@ -132,6 +132,8 @@ def run_demo(output, *, participants: int = 5, sessions: int = 4, bootstrap: int
     limit = min(load_protocol(PROTOCOLS / name).session.sessions_per_participant for name in ("csf.toml", "masking.toml"))
     sessions = checks.integer("sessions", sessions, lo=1, hi=limit)
     bootstrap = checks.integer("bootstrap", bootstrap, lo=0, hi=100_000)
+    if 0 < bootstrap < 10:  # analysis.fit.FitOptions' rule, checked before anything runs
+        raise checks.CheckError(f"bootstrap={bootstrap!r}: must be 0 (no intervals) or a whole number >= 10")
     seed = checks.integer("seed", seed, lo=0, hi=2**63 - 1)
     out = Path(output)
     folder = OwnedFolder(out, command="jndlab demo", owned=OWNED)

@@ -104,6 +104,8 @@ def test_a_tampered_manifest_is_refused(tmp_path):
 
 @pytest.mark.parametrize("option, value, message", [
     ("--bootstrap", "-1", r"--bootstrap '-1': must be a whole number in \[0, 100000\]"),
+    # fit's rule, before the panel runs (a review found the demo failing at its fit step, with two lines)
+    ("--bootstrap", "5", r"--bootstrap '5': must be 0 \(no intervals\) or a whole number >= 10"),
     ("--seed", "-1", r"--seed '-1': must be a whole number"),
     ("--participants", "0", r"--participants '0': must be a whole number in \[1, 99\]"),
     ("--sessions", "9", r"sessions=9: must be a whole number in \[1, 4\]"),

@@ -36,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.output:
         raise checks.CheckError("-o '': must name an output folder (the path is empty)")
+    if 0 < checks.integer("--bootstrap", args.bootstrap, lo=0, hi=100_000) < 10:  # jndlab fit's rule, checked first
+        raise checks.CheckError(f"--bootstrap {args.bootstrap!r}: must be 0 (no intervals) or a whole number >= 10")
     summary = run_demo(args.output, participants=checks.integer("--participants", args.participants, lo=1, hi=99),
                        sessions=checks.integer("--sessions", args.sessions, lo=1),
                        bootstrap=checks.integer("--bootstrap", args.bootstrap, lo=0, hi=100_000),
