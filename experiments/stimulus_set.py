@@ -193,9 +193,15 @@ def _check_stimulus_path(list_path: Path, folder: Path, entry) -> None:
 
 
 def _check_not_the_reference(list_path: Path, entry, stimulus, reference) -> None:
-    """An existing stimulus with exactly the reference's vertices and faces has MRMS 0: refuse it."""
-    if (stimulus.vertices.shape == reference.vertices.shape and stimulus.faces.shape == reference.faces.shape
-            and np.array_equal(stimulus.vertices, reference.vertices) and np.array_equal(stimulus.faces, reference.faces)):
+    """An existing stimulus must be a noisy copy of its reference: the same number of vertices and the same faces
+    (noise moves vertices only; a mesh made from another reference would be measured against the wrong one), and
+    not exactly the reference's vertices (MRMS 0)."""
+    if stimulus.vertices.shape != reference.vertices.shape or not np.array_equal(stimulus.faces, reference.faces):
+        raise JndlabError(f"{list_path}: line {entry.line}: stimulus {entry.stimulus} ({stimulus.vertices.shape[0]} "
+                          f"vertices, {stimulus.faces.shape[0]} faces) does not have the vertices and faces of its "
+                          f"reference {entry.reference} ({reference.vertices.shape[0]} vertices, "
+                          f"{reference.faces.shape[0]} faces): it was made from another mesh; remove it and rerun")
+    if np.array_equal(stimulus.vertices, reference.vertices):
         raise JndlabError(f"{list_path}: line {entry.line}: stimulus {entry.stimulus} is identical to its reference "
                           f"{entry.reference} (MRMS 0): a validation stimulus must differ from it")
 

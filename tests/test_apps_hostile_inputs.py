@@ -91,6 +91,22 @@ def test_stimulus_set_refuses_stimulus_paths(stimulus, pattern, mesh_path, tmp_p
     assert snapshot(tmp_path) == before
 
 
+def test_stimulus_set_refuses_a_kept_stimulus_made_from_another_mesh(mesh_path, tmp_path):
+    """Found by a review: an existing file made from another reference was kept, and its MRMS measured against this
+    one (exit 0)."""
+    lst = _list(tmp_path, mesh_path("cow.obj"), "other.ply")
+    from jnd.mesh import load_mesh
+    from experiments.outputs import write_values
+
+    write_values(lst.parent / "other.ply", load_mesh(mesh_path("spot.obj")), {})
+    before = snapshot(tmp_path)
+    proc = run("stimulus-set", lst, "-o", lst.parent / "out.tsv")
+    refused(proc, "stimulus-set", r"line 2: stimulus other\.ply \(2930 vertices, 5856 faces\) does not have the "
+                                  r"vertices and faces of its reference .*cow\.obj \(2903 vertices, 5804 faces\): it "
+                                  r"was made from another mesh; remove it and rerun")
+    assert snapshot(tmp_path) == before
+
+
 def test_stimulus_set_refuses_a_stimulus_identical_to_its_reference(mesh_path, tmp_path):
     # A stimulus file that is a copy of its reference (MRMS 0), and a level 0 (which would make one).
     cow = mesh_path("cow.obj")
