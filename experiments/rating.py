@@ -381,8 +381,10 @@ def check_stimulus_files(protocol, schedule) -> None:
     for i in sorted({i for i, _, _ in schedule}):
         for path in (entries[i].reference_path, entries[i].stimulus_path):
             if not path.is_file():
-                raise JndlabError(f"{path}: no such mesh file (stimulus list {protocol.resolve(protocol.stimuli.list)}, "
-                                  f"line {entries[i].line})")
+                listed = protocol.resolve(protocol.stimuli.list)
+                raise JndlabError(f"{path}: no such mesh file (stimulus list {listed}, line {entries[i].line}; "
+                                  f"`jndlab stimulus-set {listed} -o {listed} --overwrite` makes the noisy meshes, "
+                                  "`make validation-stimuli` those of protocols/validation.toml)")
 
 
 def check_same_stimuli(path, meta: dict, entries, schedule) -> None:

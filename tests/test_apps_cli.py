@@ -82,6 +82,12 @@ def test_simplify_cli(mesh_path, tmp_path):
     assert s["stopped"] == "jnd" and s["vertices_after"] < s["vertices_before"] == 2930
     assert s["output_check"]["valid_manifold"] and s["seconds"] > 0
     assert load_mesh(tmp_path / "s.ply").n_vertices == s["vertices_after"]
+    # the faces facing away from the input surface beneath them (jnd.simplification.flipped_faces), counted: none
+    # at the JND stop; a review found 6 on bimba.off pushed to --target-vertices 4, which the summary did not say
+    from jnd.simplification import flipped_faces
+
+    assert s["flipped_faces"] == int(flipped_faces(load_mesh(tmp_path / "s.ply"), load_mesh(mesh_path("spot.obj"))).sum())
+    assert s["flipped_faces"] == 0
 
 
 def test_quantize_cli_table_and_plot(mesh_path, tmp_path):

@@ -83,8 +83,9 @@ def test_bimba_sweep_is_monotone_with_an_optimal_level(mesh_path):
     # Each extra bit halves the error, so S about halves (measured ratio 0.49-0.51).
     ratios = np.array(sweep.scores[1:]) / np.array(sweep.scores[:-1])
     assert np.all((ratios > 0.4) & (ratios < 0.6))
-    # Regression value, not a derived one: 11 bpc (S = 0.663; 1.357 at 10) as measured when the sweep was
-    # written (commit c14c785); the property that matters is asserted above.  The paper's Fig. 17 gives
+    # Regression value, not a derived one: 11 bpc (S = 0.663; 1.357 at 10) when the sweep was written (commit
+    # c14c785), S = 0.674; 1.375 at 10 since the light band's default moved; the property that matters is asserted
+    # above.  The paper's Fig. 17 gives
     # 10 bpc for its Bimba under its own (unstated) camera; ours frames the model at one diagonal, 60 deg.
     assert sweep.optimal_bits == 11
 

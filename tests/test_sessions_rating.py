@@ -197,7 +197,9 @@ def test_second_session_uses_the_other_light(mesh_path, tmp_path):
 def test_a_missing_mesh_is_named_before_the_session_starts(mesh_path, tmp_path):
     protocol = make_validation(tmp_path, mesh_path("cow.obj"))
     (tmp_path / "ref1-uniform-2.obj").unlink()
-    with pytest.raises(JndlabError, match=r"ref1-uniform-2.obj: no such mesh file \(stimulus list .*list.tsv, line 5\)"):
+    with pytest.raises(JndlabError, match=r"ref1-uniform-2.obj: no such mesh file \(stimulus list .*list.tsv, line 5; "
+                                          r"`jndlab stimulus-set .*list.tsv -o .*list.tsv --overwrite` makes the noisy "
+                                          r"meshes, `make validation-stimuli` those of protocols/validation.toml\)"):
         run_session(protocol, participant="r03", data_dir=tmp_path / "d", observer="simulated")
     assert not list((tmp_path / "d").glob("sub-r03/ses-1/beh/*.tsv"))
 

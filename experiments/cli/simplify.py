@@ -20,9 +20,10 @@ def register(sub) -> None:
         help="simplify a mesh by edge collapses until the next one would be visible (paper §6.1)",
         description="Collapse edges cheapest first while the JND edge cost (Eq. 15) is <= 0, placing the new "
         "vertex by Eq. 17; collapses keep the mesh manifold (link condition), boundaries unchanged and faces "
-        "unflipped. The JNDs are light-independent by default and use the original mesh's camera throughout. "
+        "unflipped against their own and the input's vertex normals (far past the JND stop a face can still end up "
+        "facing away from the input surface beneath it: the summary counts such faces). The JNDs are light-independent by default and use the original mesh's camera throughout. "
         "--target-vertices N goes on past the JND stop (for comparisons). Output: OUT.ply. --compare (Fig. 16): "
-        "OUT is a folder; writes the JND result, the result 5 %% past the JND stop and MeshLab's quadric "
+        "OUT is a folder; writes the JND result, the result 5 % past the JND stop and MeshLab's quadric "
         "collapse at the JND result's size, a side-by-side PNG and a JSON with Eq. 19's score and the MRMS of each.",
     )
     p.add_argument("mesh", help="input mesh (OBJ, PLY, OFF or STL): manifold and consistently oriented")
@@ -93,7 +94,7 @@ def _compare_outputs(args) -> dict[str, Path]:
 def run(args: argparse.Namespace) -> int:
     import checks
     from jnd.display import Camera
-    from jnd.simplification import SimplifyOptions, manifold_report, simplify
+    from jnd.simplification import SimplifyOptions, flipped_faces, manifold_report, simplify
     from jnd.topology import build_topology
 
     from ..outputs import write_values
@@ -128,9 +129,10 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
     before = manifold_report(mesh)
     after = manifold_report(result.mesh)
+    flipped = int(flipped_faces(result.mesh, mesh).sum())
     write_values(out, result.mesh, {}, overwrite=args.overwrite)
     summary = {"mesh": str(args.mesh), "orientation": orientation_json(mesh), "output": str(out), **result.summary(),
-               "input_check": before, "output_check": after}
+               "input_check": before, "output_check": after, "flipped_faces": flipped}
     if args.json:
         print_json(summary)
         return 0
@@ -140,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
           f"proved visible by one evaluation, in {result.jnd_batches} batches; "
           f"stopped: {result.stopped}; largest cost collapsed {result.max_cost:.4g}")
     print(f"output: {'valid manifold' if after['valid_manifold'] else 'NOT a valid manifold'}, "
-          f"{after['boundary_loops']} boundary loops (input {before['boundary_loops']})")
+          f"{after['boundary_loops']} boundary loops (input {before['boundary_loops']}), {flipped} faces facing away "
+          "from the input surface beneath them")
     print(f"wrote {out} in {result.seconds:.1f} s")
     return 0
 
