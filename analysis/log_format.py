@@ -143,7 +143,8 @@ YESNO_COLUMNS: tuple[Column, ...] = (
        "float", "Michelson contrast"),
     _c("intensity_commanded", "Intensity QUEST suggested (its next_intensity, within the hardware bounds)", "float",
        "log10 contrast"),
-    _c("contrast_commanded", "10**intensity_commanded: the contrast the stimulus was built for", "float",
+    _c("contrast_commanded", "The contrast the stimulus was built for: 10**intensity_commanded (in a simulated session "
+       "with simulation.snap_to_grid, 10 to intensity_commanded rounded onto QUEST's grid)", "float",
        "Michelson contrast"),
     _c("contrast_achieved", "Contrast the stimulus achieved: csf, the displaced pair's contrast; masking, the "
        "increment delta_c of the target pair over the mask", "float", "Michelson contrast"),
@@ -207,8 +208,10 @@ RATING_COLUMNS: tuple[Column, ...] = (
     _c("rotation_s", "Time spent rotating the view", "float", "s"),
     _c("yaw_deg", "View rotation about the vertical axis when the rating was given", "float", "degrees"),
     _c("pitch_deg", "View elevation when the rating was given", "float", "degrees"),
-    _c("onset_utc", "When the pair was shown (ISO 8601, UTC)", "datetime", long_name="Stimulus onset"),
-    _c("response_utc", "When the rating was accepted (ISO 8601, UTC)", "datetime", long_name="Response time of day"),
+    _c("onset_utc", "When the pair was shown (ISO 8601, UTC; for a simulated rater, on the simulation's clock, which "
+       "advances by the simulated viewing times from the session's start)", "datetime", long_name="Stimulus onset"),
+    _c("response_utc", "When the rating was accepted (ISO 8601, UTC; for a simulated rater, on the simulation's "
+       "clock)", "datetime", long_name="Response time of day"),
     _c("mrms", "MRMS of the stimulus against its reference, relative to the bounding-box diagonal, from the "
        "stimulus list; n/a if not listed", "float"),
     _c("jnd_score", "JND score S of the noise (Eq. 19): from the stimulus list, or computed by the simulated "
