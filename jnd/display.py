@@ -17,6 +17,11 @@ Conventions
   vertices"), foreshortening included.  The authors' C++ code (meshJND) instead divides the 3D
   length by the distance to the pair's midpoint and ignores foreshortening, and truncates the pixel
   count to an integer; we do neither (truncation makes the JND a step function of geometry).
+- meshJND also evaluates the CSF at no less than 0.3 cpd; we evaluate Eq. 6 at the pair's own
+  frequency, as the paper does.  It matters only below 0.3 cpd (a coarse mesh seen small: a twice
+  subdivided icosphere under the default camera has pairs down to 0.17 cpd), where the CSF is an
+  extrapolation anyway (it was measured from 1.12 to 16 cpd): csf(0.168) = 24.4 against
+  csf(0.3) = 29.8, so such a pair's threshold is 22 % above meshJND's.
 """
 
 from __future__ import annotations

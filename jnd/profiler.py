@@ -79,8 +79,9 @@ class ProfileResult:
         :data:`jnd.kernel.FLAG_AT_BOUND`, ``FLAG_JUMP``, ``FLAG_NO_PAIRS``, ``FLAG_MAX_EVALS``,
         ``FLAG_NON_MONOTONE``, ``FLAG_BEHIND_CAMERA`` bits; -1 where ``jnd`` is NaN.
     visibility : (n,) float64
-        Detection probability at the returned displacement (in ``[th - precision, th)`` unless
-        flagged).
+        Detection probability at the returned displacement: in ``[th - precision, th)`` with the
+        default first-crossing search, within ``precision`` of ``th`` (either side) with
+        ``search="bisection"``, unless flagged.
     evaluations : (n,) int64
         Visibility evaluations the search used.
     settings : dict
@@ -457,7 +458,9 @@ class Profiler:
         vertices=None,
         progress: ProgressCallback | None = None,
     ) -> ProfileResult:
-        """Per-vertex displacement thresholds (the first crossing of Algorithm 1's threshold).
+        """Per-vertex displacement thresholds: Algorithm 1's threshold crossing (by default the first one along
+        the displacement, proved; ``options.search="bisection"``: Algorithm 1 verbatim, which may step over an
+        earlier crossing).
 
         Parameters
         ----------
