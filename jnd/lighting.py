@@ -21,8 +21,17 @@ deterministic so that results are reproducible (meshJND draws azimuths from an u
   (:data:`DEFAULT_LIGHT_BAND`, ``--light-band LO,HI`` on the command line);
 - half of the ``N`` lights (rounded up) on the outer ring, polar angle ``hi * alpha_bar``, at
   evenly spaced azimuths: the contrast grows with the polar angle (Eq. 3, ``tan(theta)``), so the
-  least tolerant light is almost always on that ring, and the minimum over a smooth function of the
-  azimuth sampled every ``2 pi / (N/2)`` converges quadratically in the spacing;
+  least tolerant light is almost always on that ring.  Where the visibility is a smooth function of
+  the azimuth, its minimum over samples every ``2 pi / (N/2)`` converges quadratically in the
+  spacing; but a face pair tilted further from the vertex normal than ``alpha_bar`` can be grazed by
+  the ring's lights over a narrow range of azimuths (its faces barely lit, ``tan(theta)`` of its own
+  frame without bound), and there the visibility has spikes narrower than any spacing used.  So the
+  per-vertex minimum converges slowly for a few percent of the vertices, while the distribution
+  hardly moves.  Measured on bimba.off against 4,096 lights: 92.8 % of the vertices within 10 % at
+  64 lights, 95.6 % at 256, 97.2 % at 1,024 (the rest mostly higher, up to 28-67 times, some lower,
+  where the 4,096 lights missed a spike that fewer lights hit); the median 2.0285e-4, 2.0153e-4,
+  1.9951e-4 and 1.9821e-4 model units at 64, 256, 1,024 and 4,096 lights.  The same error shows as a
+  dependence on the vertex numbering (the azimuth reference below rotates the ring);
 - the other half on a Fibonacci spiral (golden-angle azimuths) over the band of polar angles
   ``lo * alpha_bar`` to ``hi * alpha_bar``, uniform in solid angle, for the vertices whose least
   tolerant light lies inside the band (strong masking);
