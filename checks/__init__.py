@@ -41,13 +41,19 @@ def describe(name: str, value) -> str:
     return f"{name} {value!r}" if name.startswith("-") else f"{name}={value!r}"
 
 
+def _number_text(x) -> str:
+    """A bound as the message shows it: integers exactly (``9223372036854775807``, not ``9.22337e+18``)."""
+    return str(int(x)) if isinstance(x, numbers.Integral) else f"{x:g}"
+
+
 def _range_text(lo, hi, lo_open: bool, hi_open: bool) -> str:
+    lo_t, hi_t = (None if b is None else _number_text(b) for b in (lo, hi))
     if lo is not None and hi is not None:
-        return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        return f" in {'(' if lo_open else '['}{lo_t}, {hi_t}{')' if hi_open else ']'}"
     if lo is not None:
-        return f" {'>' if lo_open else '>='} {lo:g}"
+        return f" {'>' if lo_open else '>='} {lo_t}"
     if hi is not None:
-        return f" {'<' if hi_open else '<='} {hi:g}"
+        return f" {'<' if hi_open else '<='} {hi_t}"
     return ""
 
 

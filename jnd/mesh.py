@@ -233,13 +233,28 @@ def _read_obj(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
                 if abs(idx) >= _MAX_INDEX:
                     raise MeshError(f"{path}:{lineno}: face index {token} is out of range (far more than any "
                                     "mesh's vertex count)")
+                if idx < 0 and n_v + idx < 0:
+                    raise MeshError(f"{path}:{lineno}: face index {idx} counts back past the first vertex (only "
+                                    f"{n_v} vertices come before this line)")
                 poly.append(idx - 1 if idx > 0 else n_v + idx)
             polygons.append(poly)
+    joined = " ".join(coords)
     try:
-        vertices = np.array(" ".join(coords).split(), dtype=np.float64).reshape(-1, 3) if coords else np.zeros((0, 3))
+        if "_" in joined:  # Python's float() reads "1_0" as 10; an OBJ number has no underscores
+            raise ValueError
+        vertices = np.array(joined.split(), dtype=np.float64).reshape(-1, 3) if coords else np.zeros((0, 3))
     except ValueError:
-        raise MeshError(f"{path}: a vertex coordinate is not a number") from None
+        bad = next(w for w in joined.split() if not _is_obj_number(w))
+        raise MeshError(f"{path}: a vertex coordinate is not a number ({bad!r})") from None
     return vertices, _fan(polygons)
+
+
+def _is_obj_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return "_" not in word
 
 
 # --------------------------------------------------------------------------- OFF

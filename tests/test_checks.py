@@ -54,7 +54,7 @@ def test_integer_refuses(value):
 
 
 def test_integer_range():
-    with pytest.raises(CheckError, match=r"^--seed '-1': must be a whole number in \[0, 9\.22337e\+18\]$"):
+    with pytest.raises(CheckError, match=r"^--seed '-1': must be a whole number in \[0, 9223372036854775807\]$"):
         integer("--seed", "-1", lo=0, hi=2**63 - 1)
     assert integer("--seed", "0", lo=0, hi=2**63 - 1) == 0
 

@@ -68,7 +68,10 @@ BAD_MESHES = {
     "points.ply": (PLY_HEAD.format(nv=3) + "end_header\n0 0 0\n1 0 0\n0 1 0\n", "has no faces (a PLY point cloud"),
     "empty-faces.ply": (PLY_HEAD.format(nv=3) + "element face 0\nproperty list uchar int vertex_indices\n"
                         "end_header\n0 0 0\n1 0 0\n0 1 0\n", "has no faces"),
-    # Found by a review (each was read without a word, its extra or damaged data dropped or truncated):
+    # Found by a review (each was read without a word, its extra or damaged data dropped or truncated, or named
+    # badly):
+    "underscore.obj": (TRI.replace("v 1 0 0", "v 1_0 0 0") + "f 1 2 3\n", "a vertex coordinate is not a number ('1_0')"),
+    "back-past.obj": (TRI + "f 1 2 -10\n", ":5: face index -10 counts back past the first vertex (only 4 vertices"),
     "faces-long.off": ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n",
                        "2 line(s) after the 4 vertices and 2 faces its header counts"),
     "corners-short.off": ("OFF\n4 1 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n5 0 1 2\n", "face 0 declares 5 corners but lists 3"),
