@@ -85,7 +85,8 @@ def find_logs(data_dir) -> list[Path]:
     """Every ``*_beh.tsv`` under ``data_dir/sub-*/ses-*/beh/``, sorted."""
     root = Path(data_dir)
     if not root.is_dir():
-        raise LogError(f"{root}: no such data folder")
+        raise LogError(f"{root}: {'not a folder' if root.exists() else 'no such data folder'} (a data folder "
+                       "holds sub-*/ses-*/beh/ logs)")
     return sorted(root.glob(LOG_GLOB))
 
 

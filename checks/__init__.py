@@ -194,10 +194,10 @@ def output_path(name: str, path, *, overwrite: bool = False, suffixes=None) -> P
     if not text:
         raise CheckError(f"{describe(name, text)}: must name an output file (the path is empty)")
     p = Path(text)
-    if suffixes is not None and p.suffix.lower() not in tuple(suffixes):
-        raise CheckError(f"{describe(name, text)}: must end in {' or '.join(suffixes)}")
     if p.is_dir():
         raise CheckError(f"{p}: is a directory; {name} must name a file")
+    if suffixes is not None and p.suffix.lower() not in tuple(suffixes):
+        raise CheckError(f"{describe(name, text)}: must end in {' or '.join(suffixes)}")
     parent = p.parent
     if not parent.is_dir():
         raise CheckError(f"{parent}: output folder does not exist (for {name})")

@@ -243,7 +243,8 @@ def upgrade(data_dir, *, protocols=()) -> UpgradeReport:
     """Convert every session of the first layout under ``data_dir`` in place (module docstring)."""
     root = Path(data_dir)
     if not root.is_dir():
-        raise LogError(f"{root}: no such data folder")
+        raise LogError(f"{root}: {'not a folder' if root.exists() else 'no such data folder'} (a data folder "
+                       "holds sub-*/ses-*/beh/ logs)")
     sessions = find_old_sessions(root)
     texts = _protocol_texts(protocols)
     locks = []

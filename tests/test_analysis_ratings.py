@@ -202,7 +202,8 @@ def test_options_are_checked_before_reading(tmp_path, capsys):
                           ((tmp_path / "data", "--bootstrap", "-1"), "--bootstrap -1: must be a whole number"),
                           ((), "give the data folder DIR"),
                           ((tmp_path / "data", "--power"), "--power plans a study"),
-                          ((tmp_path / "missing",), "no such data folder")):
+                          ((tmp_path / "missing",), "no such data folder"),
+                          ((tmp_path / "afile",), "afile: not a folder (a data folder holds sub-*/ses-*/beh/ logs)")):
         code, out, err = run_cli(capsys, *argv)
         assert code == 2 and message in err and err.count("\n") == 1, (argv, err)
 

@@ -54,6 +54,7 @@ def data_dir(tmp_path):
     (["-o", ""], r"-o '': must name an output file"),
     (["-o", "{tmp}/missing/p.toml"], r"output folder does not exist"),
     (["-o", "{tmp}"], r"is a directory"),
+    (["-o", "{tmp}/params.txt"], r"-o '.*params.txt': must end in .toml"),  # as every other command's -o
     (["--bootstrap", "-1"], r"--bootstrap '-1': must be a whole number in \[0, 100000\]"),
     (["--bootstrap", "5"], r"--bootstrap '5': must be 0 \(no intervals\) or a whole number >= 10"),
     (["--seed", "-1"], r"--seed '-1': must be a whole number"),

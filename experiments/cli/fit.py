@@ -46,7 +46,7 @@ def figure_paths(folder: Path, names) -> list[Path]:
 def check_outputs(output: str, plots: str | None, *, overwrite: bool) -> None:
     """Every file ``fit`` will write, checked before anything is read or written: ``-o`` a writable new file
     (or ``--overwrite``), ``--plots`` a folder (created if missing) whose figure files are new."""
-    checks.output_path("-o", output, overwrite=overwrite)
+    checks.output_path("-o", output, overwrite=overwrite, suffixes=(".toml",))
     if plots is None:
         return
     if not plots:
