@@ -375,6 +375,15 @@ class RatingTrialRunner:
                                                         "interaction_s": answer.interaction_s}
 
 
+def check_pairs(entries, schedule) -> None:
+    """Every pair the session shows must be a noisy copy of its reference (the same vertex count and faces),
+    checked before the first trial: found mid-session, a bad pair would stop it with a participant waiting."""
+    shown = sorted({i for i, _, _ in schedule}, key=lambda i: (str(entries[i].reference_path), i))
+    cache = MeshCache(size=2)  # grouped by reference: each mesh is read once
+    for i in shown:
+        cache.pair(entries[i])
+
+
 def check_stimulus_files(protocol, schedule) -> None:
     """Every mesh the session shows must exist (before anything is written)."""
     entries = protocol.entries
@@ -438,6 +447,7 @@ def run_rating(ctx) -> tuple[str, int, int, int]:
     if ctx.resumed and ctx.existing.meta.get("trial_order") != schedule_list(schedule):
         raise LogError(f"{files.json}: its trial_order is not the one this protocol, participant, session and seed give")
     check_stimulus_files(p, schedule)
+    check_pairs(p.entries, schedule)
     transfer, transfer_dict = transfer_of(p)
     rows, recovered = read_logged(files, RATING_COLUMNS)
     check_rows(rows, schedule, p.entries, str(files.tsv))

@@ -204,6 +204,17 @@ def test_a_missing_mesh_is_named_before_the_session_starts(mesh_path, tmp_path):
     assert not list((tmp_path / "d").glob("sub-r03/ses-1/beh/*.tsv"))
 
 
+def test_a_pair_with_other_faces_is_refused_before_the_first_trial(mesh_path, tmp_path):
+    """Found by a review: the check ran when the pair came up, so the session stopped mid-run after logging trials."""
+    protocol = make_validation(tmp_path, mesh_path("cow.obj"))
+    lines = (tmp_path / "ref2-uniform-2.obj").read_text().splitlines()
+    (tmp_path / "ref2-uniform-2.obj").write_text("\n".join(lines[:-1]) + "\n")  # its last face dropped
+    with pytest.raises(JndlabError, match=r"ref2-uniform-2.obj: must have the same vertices and faces as its reference "
+                                          r".*ref2.obj \(noise moves vertices only\), stimulus list line 7"):
+        run_session(protocol, participant="r05", data_dir=tmp_path / "d", observer="simulated")
+    assert not (tmp_path / "d").exists()  # nothing written, no folder left
+
+
 def test_orbit_keeps_the_distance_and_turns_the_view():
     cam = Camera(position=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), viewport_px=(100, 100))
     turned = orbit(cam, 90.0, 0.0)
