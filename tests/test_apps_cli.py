@@ -154,6 +154,10 @@ def test_quantize_draco_acceptance(mesh_path, tmp_path):
          r"--target-vertices '2': must be (a whole number )?>= 4"),
         (["simplify", "{spot}", "-o", "{tmp}/s.ply", "--target-vertices", "x"], "simplify",
          r"--target-vertices 'x': (expected|must be) a whole number"),
+        # options of another option, given without it: refused, not ignored (found by a review)
+        (["quantize", "{cow}", "--draco-level", "3"], "quantize", r"--draco-level 3: only applies with --draco OUT.drc"),
+        (["simplify", "{spot}", "-o", "{tmp}/s.ply", "--mrms-samples", "1000"], "simplify",
+         r"--mrms-samples 1000: only applies with --compare"),
         (["quantize", "{cow}", "--bits", "16-6"], "quantize", r"--bits '16-6': range 16-6 is empty"),
         (["quantize", "{cow}", "--bits", "six"], "quantize", r"--bits 'six': expected N, LO-HI"),
         (["quantize", "{cow}", "--bits", "0-4"], "quantize", r"must be in \[1, 30\]"),

@@ -103,11 +103,15 @@ def test_calibration_file_changes_the_picture(capsys, tmp_path, mesh_path):
 
 @pytest.mark.parametrize("extra, match", [
     (["--light", "independent"], "needs one light"),
-    (["--range", "3,1"], "LO must be below HI"),
-    (["--range", "a"], "expected two numbers"),
+    (["--range", "3,1", "--values", "VALUES"], "LO must be below HI"),
+    (["--range", "a", "--values", "VALUES"], "expected two numbers"),
     (["--colormap", "nope", "--values", "VALUES"], "not a matplotlib colour map"),
     (["--values", "VALUES", "--property", "curvature"], "no vertex property 'curvature' .*jnd"),
     (["--samples", "3"], "samples=3"),
+    # the colouring options without --values: refused, not ignored (found by a review)
+    (["--property", "curvature"], r"--property curvature: only applies with --values FILE.ply"),
+    (["--colormap", "magma"], r"--colormap magma: only applies with --values FILE.ply"),
+    (["--range", "0,1"], r"--range 0,1: only applies with --values FILE.ply"),
     (["--ambient", "1.5"], "ambient=1.5"),
     (["--calibration", "MISSING.json"], "MISSING.json: no such file"),
 ])

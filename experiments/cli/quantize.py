@@ -48,7 +48,7 @@ def register(sub) -> None:
                    help="bits per coordinate to evaluate: N, LO-HI or a list (default 6-16)")
     p.add_argument("--draco", default=None, metavar="OUT.drc",
                    help="also sweep Draco's encoding and write the mesh there at its optimal level")
-    p.add_argument("--draco-level", default="7", metavar="0-10",
+    p.add_argument("--draco-level", default=None, metavar="0-10",
                    help="Draco compression level (default 7, draco_encoder's default)")
     p.add_argument("--plot", default=None, metavar="OUT.png",
                    help="plot S and FMPD versus bits (the paper's Fig. 17), with the Draco size when --draco")
@@ -116,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
     from .common import load_mesh_arg, orientation_json, print_json, profiler_from_args
 
     args.bits = bits_spec(args.bits)
-    level = checks.integer("--draco-level", args.draco_level, lo=0, hi=10)
+    if args.draco_level is not None and args.draco is None:
+        raise checks.CheckError(f"--draco-level {args.draco_level}: only applies with --draco OUT.drc")
+    level = checks.integer("--draco-level", "7" if args.draco_level is None else args.draco_level, lo=0, hi=10)
     plot = None if args.plot is None else checks.output_path("--plot", args.plot, overwrite=args.overwrite,
                                                              suffixes=(".png",))
     draco_out = None if args.draco is None else checks.output_path("--draco", args.draco, overwrite=args.overwrite,

@@ -62,8 +62,8 @@ def register(sub) -> None:
                    help=f"ambient level in [0, 1) (default 0; {VALUES_AMBIENT:g} with --values)")
     g = p.add_argument_group("colouring by a per-vertex value")
     g.add_argument("--values", metavar="FILE.ply", default=None, help="PLY file with a per-vertex float property")
-    g.add_argument("--property", default="jnd", help="name of the vertex property (default jnd)")
-    g.add_argument("--colormap", default="viridis", help="matplotlib colour map (default viridis)")
+    g.add_argument("--property", default=None, help="name of the vertex property (default jnd)")
+    g.add_argument("--colormap", default=None, help="matplotlib colour map (default viridis)")
     g.add_argument("--range", default=None, metavar="LO,HI", help="values at the ends of the colour map "
                    "(default: their min and max)")
     p.add_argument("--json", action="store_true", help="print the camera matrices, light and viewport as JSON")
@@ -233,6 +233,13 @@ def run(args: argparse.Namespace) -> int:
     out = _output_path(args.output, args.overwrite)
     if isinstance(args.light, str) and args.light == "independent":
         raise ValueError("--light independent: a picture needs one light (front, top-left or X,Y,Z)")
+    if not args.values:
+        given = [f"{o} {v}" for o, v in (("--property", args.property), ("--colormap", args.colormap),
+                                          ("--range", args.range)) if v is not None]
+        if given:
+            raise ValueError(f"{given[0]}: only applies with --values FILE.ply (the per-vertex values to colour by)")
+    args.property = "jnd" if args.property is None else args.property
+    args.colormap = "viridis" if args.colormap is None else args.colormap
     value_range = _value_range(args.range)
     mesh = load_mesh_arg(args)
     camera = Camera.framing(mesh.bounds(), fov_deg=args.fov_deg or DEFAULT_FOV_DEG, distance=args.camera_distance,

@@ -34,7 +34,7 @@ def register(sub) -> None:
                    help="collapse until N vertices remain, past the JND stop if needed (N >= 4)")
     p.add_argument("--compare", action="store_true",
                    help="Fig. 16: JND stop, 5 %% beyond it, and the quadric baseline, scored and drawn side by side")
-    p.add_argument("--mrms-samples", default="200000", metavar="N",
+    p.add_argument("--mrms-samples", default=None, metavar="N",
                    help="surface samples per mesh for the MRMS of --compare (default 200000)")
     add_viewing_args(p)
     add_model_args(p, light_default="independent")
@@ -107,9 +107,11 @@ def run(args: argparse.Namespace) -> int:
     if args.compare:
         if target is not None:
             raise ValueError("--target-vertices: not with --compare (its sizes are the JND stop's)")
-        samples = checks.integer("--mrms-samples", args.mrms_samples, lo=100)
+        samples = checks.integer("--mrms-samples", "200000" if args.mrms_samples is None else args.mrms_samples, lo=100)
         paths = _compare_outputs(args)
     else:
+        if args.mrms_samples is not None:
+            raise checks.CheckError(f"--mrms-samples {args.mrms_samples}: only applies with --compare")
         out = Path(args.output)
         if out.suffix == "":
             out = out.with_suffix(".ply")
