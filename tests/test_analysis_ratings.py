@@ -198,12 +198,18 @@ def test_measures_file_adds_a_column(tmp_path, capsys):
 def test_options_are_checked_before_reading(tmp_path, capsys):
     write_logs(tmp_path / "data", study(2))
     (tmp_path / "afile").write_text("x")
+    from jnd.perception import PerceptualModel
+    from sim_logs import write_session
+
+    write_session(tmp_path / "csf-only", "p01", 1, "csf", PerceptualModel(), np.random.default_rng(0), trials=3)
     for argv, message in (((tmp_path / "data", "--plots", tmp_path / "afile"), "is not a folder"),
                           ((tmp_path / "data", "--bootstrap", "-1"), "--bootstrap -1: must be a whole number"),
                           ((), "give the data folder DIR"),
                           ((tmp_path / "data", "--power"), "--power plans a study"),
                           ((tmp_path / "missing",), "no such data folder"),
-                          ((tmp_path / "afile",), "afile: not a folder (a data folder holds sub-*/ses-*/beh/ logs)")):
+                          ((tmp_path / "afile",), "afile: not a folder (a data folder holds sub-*/ses-*/beh/ logs)"),
+                          ((tmp_path / "csf-only",), f"{tmp_path / 'csf-only'}: no validation logs (task-validation) "
+                                                     "with ratings found")):
         code, out, err = run_cli(capsys, *argv)
         assert code == 2 and message in err and err.count("\n") == 1, (argv, err)
 

@@ -113,12 +113,18 @@ def test_calibration_file_changes_the_picture(capsys, tmp_path, mesh_path):
     (["--colormap", "magma"], r"--colormap magma: only applies with --values FILE.ply"),
     (["--range", "0,1"], r"--range 0,1: only applies with --values FILE.ply"),
     (["--ambient", "1.5"], "ambient=1.5"),
+    # llvmpipe's largest framebuffer is 16384 px a side (GL_MAX_RENDERBUFFER_SIZE): the size is what to change
+    (["--width", "100000", "--height", "100000"], r"--width 100000 --height 100000: cannot create an offscreen OpenGL "
+                                                  r"context \(EGL\) of that size"),
+    (["--values", "NAN_VALUES"], r"nan.ply: property 'jnd': 1 vertices used by faces have NaN or infinite values"),
     (["--calibration", "MISSING.json"], "MISSING.json: no such file"),
 ])
 def test_bad_options_are_one_line_errors(capsys, tmp_path, mesh_path, extra, match):
     mesh = load_mesh(mesh_path("cow.obj"))
     ply = write_values(tmp_path / "v.ply", mesh, {"jnd": np.ones(mesh.n_vertices)})
-    extra = [str(ply) if e == "VALUES" else str(tmp_path / e) if e.endswith(".json") else e for e in extra]
+    nan = write_values(tmp_path / "nan.ply", mesh, {"jnd": np.where(np.arange(mesh.n_vertices) == 5, np.nan, 1.0)})
+    extra = [str(ply) if e == "VALUES" else str(nan) if e == "NAN_VALUES" else str(tmp_path / e) if e.endswith(".json")
+             else e for e in extra]
     code = main(["render", str(mesh_path("cow.obj")), "-o", str(tmp_path / "x.png"), "--width", "32", "--height", "32",
                  *extra])
     err = capsys.readouterr().err

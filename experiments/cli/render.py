@@ -164,6 +164,10 @@ def _values_from_args(args, mesh, value_range):
     values = read_vertex_property(args.values, args.property)
     if values.shape[0] != mesh.n_vertices:
         raise JndlabError(f"{args.values}: {values.shape[0]} vertices, but {args.mesh} has {mesh.n_vertices}")
+    bad = ~np.isfinite(values[mesh.referenced_indices()])
+    if np.any(bad):
+        raise JndlabError(f"{args.values}: property {args.property!r}: {int(bad.sum())} vertices used by faces have NaN "
+                          "or infinite values")
     import matplotlib
 
     if args.colormap not in matplotlib.colormaps:
@@ -189,7 +193,8 @@ def _draw(args, mesh, camera, light, *, transfer, bits: int, ambient: float, val
     except Exception as exc:  # moderngl raises its own types when no EGL context can be made
         if isinstance(exc, ValueError):
             raise
-        raise JndlabError(f"cannot create an offscreen OpenGL context (EGL): {exc}") from None
+        raise JndlabError(f"--width {args.width} --height {args.height}: cannot create an offscreen OpenGL context "
+                          f"(EGL) of that size: {exc}") from None
     try:
         renderer.draw(mesh, camera, light, values=values, value_range=value_range, colormap=colormap)
         return renderer.read_image()
