@@ -220,6 +220,10 @@ def _fit_pooled(thresholds: pd.DataFrame, *, start: PerceptualModel | None = Non
     if cpts.empty:
         raise LogError("no csf thresholds to fit (a CSF session with non-dummy conditions is needed)")
     pooled = pooled_points(cpts)
+    if len(pooled) < 3:
+        measured = ", ".join(f"{f:g}" for f in pooled["frequency_cpd"])
+        raise LogError(f"only {len(pooled)} CSF frequencies have a threshold ({measured} cpd): the CSF's three "
+                       "parameters need at least 3 (complete more CSF conditions)")
     csf = fit_csf(pooled["frequency_cpd"], pooled["log10_sensitivity"], pooled["se"],
                   start=start.csf if start else None)
     mpts = masking_points(thresholds, normalise_with(csf.csf))

@@ -178,7 +178,8 @@ def rating_schedule(entries, lights, n_dummy: int, *, rng: np.random.Generator) 
     for _ in range(n_dummy):
         candidates = [j for j in pool if groups[j] != following]
         if not candidates:
-            raise ValueError("no dummy trials can be drawn without two consecutive stimuli of the same reference")
+            raise ValueError(f"n_dummy_trials={n_dummy}: no dummy trials can be drawn without two consecutive "
+                             "stimuli of the same reference (the stimulus list has too few references)")
         j = candidates[int(rng.integers(len(candidates)))]
         dummies.insert(0, j)
         pool.remove(j)

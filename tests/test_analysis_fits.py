@@ -52,6 +52,18 @@ def test_csf_fit_recovers_exact_parameters():
     assert fit.rms_residual < 1e-6
 
 
+def test_fewer_than_three_csf_frequencies_are_refused_naming_them(tmp_path, monkeypatch):
+    """A session aborted after two conditions: the message says which frequencies have thresholds (it named the
+    internal function fit_csf, found by a review)."""
+    import sim_logs
+
+    monkeypatch.setattr(sim_logs, "FREQS", (2.0, 4.0))
+    write_session(tmp_path, "p01", 1, "csf", PerceptualModel(), np.random.default_rng(0), trials=6)
+    with pytest.raises(LogError, match=r"^only 2 CSF frequencies have a threshold \(2, 4 cpd\): the CSF's three "
+                                       r"parameters need at least 3 \(complete more CSF conditions\)$"):
+        fit_folder(tmp_path, FitOptions(n_boot=0))
+
+
 def test_masking_fit_recovers_the_curve_and_reports_the_gain():
     truth = Masking(k1=0.01, k2=50.0, s=0.9, b=3.0)  # gain = 0.01 * 50**0.9 = 0.3381
     c = np.geomspace(0.6, 4.0, 7)
