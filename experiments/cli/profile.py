@@ -134,7 +134,10 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary)
         return 0
     s = summary
-    print(f"{args.mesh}: {s['vertices']} vertices ({profiler.topology.summary()})")
+    topo = profiler.topology
+    # the file's vertex count, and the merged one where copies of a vertex were merged (the summary's first count)
+    print(f"{args.mesh}: " + (topo.summary() if topo.n_vertices == s["vertices"]
+                              else f"{s['vertices']} vertices in the file; {topo.summary()}"))
     if s["jnd_min"] is not None:
         print(f"JND (model units): min {s['jnd_min']:.4g}, median {s['jnd_median']:.4g}, max {s['jnd_max']:.4g}")
     if independent:
