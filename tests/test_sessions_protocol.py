@@ -163,6 +163,11 @@ MALFORMED = [
     ("table for a number", lambda t: t + "\n[stimulus]\ntilt_deg = {a = 1}\n", r"stimulus.tilt_deg=\{'a': 1\}: expected a number"),
     ("tilt 90", lambda t: t + "\n[stimulus]\ntilt_deg = 90\n", r"stimulus.tilt_deg=90.0: must be a finite number in \[0, 80\]"),
     ("masking key in csf", lambda t: t + "\n[stimulus]\nsubdivisions = 3\n", r"unknown key 'stimulus.subdivisions'"),
+    # an instruction placeholder must name a key (found by a review: a typo was shown to the participant as typed)
+    ("unknown placeholder", lambda t: t + '\n[instructions]\ntext = "Press {maybe}"\n',
+     r"instructions.text: unknown placeholder \{maybe\} \(the keys it can name: \{yes\}, \{no\}, \{start\}"),
+    ("open brace", lambda t: t + '\n[instructions]\npause_text = "Press {resume to go on"\n',
+     r"instructions.pause_text: a brace without its pair in 'Press \{resume to go on'"),
     # (a masking condition may give its own frequency_cpd since the preliminary check: t_guess is the csf key left)
     ("masking needs norm", lambda t: _edit(t, 'kind = "csf"', 'kind = "masking"'),
      r"unknown key 'conditions\[0\].t_guess'"),

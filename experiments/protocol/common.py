@@ -8,6 +8,7 @@ into the renderer's transfer (gamma, or a measured calibration file) and its sid
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -107,6 +108,21 @@ class InstructionsSpec:
         put(self, "luminance", finite("luminance", self.luminance, lo=0.0, hi=1.0))
 
 
+def check_placeholders(instructions: InstructionsSpec, names: dict[str, str]) -> None:
+    """Every ``{name}`` of the instruction texts must be one of the protocol's keys (``names``), and every brace
+    part of one: a typo would otherwise be shown to the participant as typed."""
+    for field_name in ("text", "pause_text", "end_text"):
+        text = getattr(instructions, field_name)
+        for m in re.finditer(r"\{([^{}]*)\}", text):
+            if m.group(1) not in names:
+                raise ValueError(f"instructions.{field_name}: unknown placeholder {{{m.group(1)}}} (the keys it can "
+                                 f"name: {', '.join('{' + k + '}' for k in names)})")
+        rest = re.sub(r"\{[^{}]*\}", "", text)
+        if "{" in rest or "}" in rest:
+            raise ValueError(f"instructions.{field_name}: a brace without its pair in {text!r} (placeholders are "
+                             "written {name})")
+
+
 def _text(name: str, value, *, single_line: bool = True) -> str:
     if not isinstance(value, str) or (single_line and ("\n" in value or "\r" in value)):
         raise ValueError(f"{name}={value!r}: must be {'one line of ' if single_line else ''}text")
@@ -203,6 +219,8 @@ class ProtocolBase:
             raise ValueError(f"kind={self.kind!r}: must be {self.expected_kind!r} for a {type(self).__name__}")
         label("task", self.task)
         put(self, "description", _text("description", self.description, single_line=False))
+        if hasattr(self, "instructions") and hasattr(self, "keys"):
+            check_placeholders(self.instructions, self.keys.names())
 
     def resolve(self, path: str) -> Path:
         """A path of the protocol (calibration, stimulus list) relative to the protocol file's folder."""
