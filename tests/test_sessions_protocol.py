@@ -246,6 +246,10 @@ BAD_LISTS = [
     ("duplicate stimulus", "a.ply\ta1.ply\tjnd\t1\tnormal\nb.ply\ta1.ply\tjnd\t1\tnormal\n", LIST_HEADER,
      r"line 3: stimulus 'a1.ply' is already listed on line 2"),
     ("empty", "", LIST_HEADER, r"the stimulus list has no stimuli"),
+    # two references under one model name would be pooled by the analysis (found by a review)
+    ("one name, two references", "x/bunny.ply\ta1.ply\tjnd\t1\tnormal\ny/bunny.ply\tb1.ply\tjnd\t1\tnormal\n",
+     LIST_HEADER, r"line 3: model 'bunny' is already the name of reference 'x/bunny.ply' \(line 2\), not of "
+                  r"'y/bunny.ply'; give each reference its own name in a model column"),
     ("one reference only", "a.ply\ta1.ply\tjnd\t1\tnormal\na.ply\ta2.ply\tjnd\t2\tnormal\n", LIST_HEADER,
      r"2 of 2 stimuli derive from .*a.ply"),
 ]

@@ -127,5 +127,12 @@ def load_stimulus_list(path) -> tuple[StimulusEntry, ...]:
         if e.stimulus in seen:
             raise ProtocolError(f"{path}: line {e.line}: stimulus {e.stimulus!r} is already listed on line {seen[e.stimulus]}")
         seen[e.stimulus] = e.line
+    models: dict = {}
+    for e in entries:  # the analysis groups ratings by model: one model, one reference
+        first = models.setdefault(e.model, e)
+        if first.reference != e.reference:
+            raise ProtocolError(f"{path}: line {e.line}: model {e.model!r} is already the name of reference "
+                                f"{first.reference!r} (line {first.line}), not of {e.reference!r}; give each reference "
+                                "its own name in a model column")
     return tuple(entries)
 
