@@ -235,8 +235,9 @@ class Quest:
         Returns
         -------
         float, log10 intensity
-            Linear interpolation of the cumulative pdf over the grid points with nonzero
-            probability; clamped to the first/last such point.  As in Psychtoolbox the cumulative
+            Linear interpolation of the cumulative pdf over the grid points where it still grows
+            (nonzero probability, above the sum's rounding, as Psychtoolbox's QuestQuantile); clamped
+            to the first/last such point.  As in Psychtoolbox the cumulative
             sum up to and including a grid point is placed *at* that point, so the result sits
             about half a grain below the continuous quantile (the median of a symmetric pdf is
             ``centre - grain/2``).
@@ -247,7 +248,9 @@ class Quest:
         if not 0 <= q <= 1:
             raise ValueError(f"q={q!r}: must be in [0, 1]")
         cdf = np.cumsum(self._pdf)
-        keep = np.flatnonzero(self._pdf > 0)
+        # Psychtoolbox keeps the points where the cumulative sum still grows (``find(diff([-1 p]) > 0)``): a tail
+        # point of nonzero pdf below the sum's rounding would otherwise carry q = 1 to the grid's end.
+        keep = np.flatnonzero((self._pdf > 0) & (np.diff(cdf, prepend=-1.0) > 0))
         if keep.size == 1:
             return float(self._params.t_guess + self._x[keep[0]])
         return float(self._params.t_guess + np.interp(q * cdf[-1], cdf[keep], self._x[keep]))

@@ -14,7 +14,8 @@ from checks import CheckError, input_file, integer, memory_budget, number, one_o
 
 
 def test_docstring_examples():
-    assert doctest.testmod(checks).failed == 0
+    result = doctest.testmod(checks)
+    assert result.failed == 0 and result.attempted >= 2  # the two examples of checks' docstrings ran
 
 
 @pytest.mark.parametrize("value, expected", [(1, 1.0), (2.5, 2.5), ("3.25", 3.25), (np.float32(0.5), 0.5),

@@ -189,11 +189,11 @@ def test_renders_are_invariant_under_translation_and_scale(renderer, mesh_path, 
     assert np.mean(reference > 0) > 0.1  # a real picture, not an empty frame
     moved = cow.with_vertices(cow.vertices * scale + np.array([offset, -0.5 * offset, 2.0 * offset]))
     picture = _picture(renderer, moved)
-    # The same picture: every pixel's 8-bit code within one step (float rounding of the moved
-    # coordinates), and almost all of them identical.  Before the fix, offsets of 1e4-1e5 gave an
-    # all-black frame.
-    assert np.max(np.abs(picture - reference)) <= 1 or np.mean(picture != reference) < 0.002
-    assert np.mean(picture != reference) < 0.002
+    # The same picture, up to pixels the rasteriser covers differently because the moved coordinates round
+    # differently: measured (320x240 frame), none differ in five of the six cases, and one in the sixth ((1e5, 1e-3):
+    # an edge pixel that changes face, by 132 codes).  So at most 0.1 % of the pixels may differ (77).  Before the
+    # fix, offsets of 1e4-1e5 gave an all-black frame.
+    assert np.sum(picture != reference) <= 0.001 * picture.size
     assert abs(np.mean(picture > 0) - np.mean(reference > 0)) < 0.001
 
 

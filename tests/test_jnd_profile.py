@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from jnd import kernel
+from jnd.directions import random_directions
 from jnd.display import Camera, Display
 from jnd.lighting import IndependentLights
 from jnd.mesh import Mesh, load_mesh
@@ -292,10 +293,16 @@ def test_random_direction_needs_seed_and_is_reproducible(cow):
     a = prof.thresholds(direction="random", seed=3, vertices=np.arange(50)).jnd
     b = prof.thresholds(direction="random", seed=3, vertices=np.arange(50)).jnd
     np.testing.assert_array_equal(a, b)
+    # the seed decides the directions: seed 3's are jnd.directions.random_directions of default_rng(3), and seed 4
+    # gives others (a review found a mutant ignoring the seed passing the lines above)
+    field = random_directions(cow.n_vertices, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, prof.thresholds(direction=field, vertices=np.arange(50)).jnd)
+    assert np.any(prof.thresholds(direction="random", seed=4, vertices=np.arange(50)).jnd != a)
 
 
 def test_unreferenced_vertices_get_nan(mesh_path):
     res = profile_details(mesh_path("stanford-bunny.obj"))
+    # ../shared/meshes/README.md: 35,947 'v' lines, 34,834 referenced by faces
     assert np.sum(np.isnan(res.jnd)) == 35947 - 34834
     assert np.all(res.flags[np.isnan(res.jnd)] == -1)
     assert res.summary()["unreferenced_vertices"] == 1113

@@ -134,10 +134,9 @@ def test_psychometric_function_is_questplus_weibull():
     )
 
 
-def test_speed_200_trials_40x40x20x4(rng):
-    # The size: 40 stimuli x 40 thresholds x 20 slopes x 4 lapse rates, 200 trials.
-    import time
-
+def test_200_trials_on_the_40x40x20x4_grid_recover_the_threshold(rng):
+    # The size: 40 stimuli x 40 thresholds x 20 slopes x 4 lapse rates, 200 trials (their time is
+    # benchmarks/bench_quest.py's, not a test's).
     qp = QuestPlus(
         np.linspace(-3, 0, 40),
         thresholds=np.linspace(-2.8, -0.5, 40),
@@ -146,11 +145,9 @@ def test_speed_200_trials_40x40x20x4(rng):
         lapse_rates=[0.0, 0.01, 0.02, 0.05],
     )
     obs = SimulatedYesNoObserver(10**-1.5, beta=BETA, gamma=GAMMA, lapse=LAPSE)
-    start = time.perf_counter()
     for _ in range(200):
         x = qp.next_stimulus()
         qp.update(x, obs.respond(10**x, rng))
-    assert time.perf_counter() - start < 10.0  # ~0.5 s on the project's 2-core machines
     assert qp.posterior.sum() == pytest.approx(1.0)
     assert abs(qp.mean().threshold - -1.5) < 0.1
 

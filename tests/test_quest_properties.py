@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from quest import Quest, QuestPlus, QuestRangeWarning
 from quest.grid import matlab_round
 
-FAST = settings(max_examples=100, deadline=None)
+FAST = settings(max_examples=100, deadline=None, derandomize=True)  # deterministic, as every test here
 
 trials_st = st.lists(
     st.tuples(st.floats(-6.0, 3.0, allow_nan=False), st.booleans()), min_size=0, max_size=60

@@ -24,6 +24,7 @@ from experiments.logs import YESNO_COLUMNS, read_rows
 from experiments.protocol import load_protocol
 from experiments.session import run_session
 from experiments.yesno import StimulusCache, simulation_renderer
+from checks import CheckError
 from jnd.errors import JndlabError
 
 PROTOCOL = """\
@@ -205,9 +206,11 @@ def tamper(data: Path, t) -> None:
                     shutil.move(src, dst)
 
 
-def one_line(exc: BaseException) -> bool:
+def one_line(exc: BaseException, data) -> bool:
+    """A user error (jndlab's own, not any ValueError: a numpy or pandas failure would be one too), one line, naming
+    a file of the tampered folder."""
     text = str(exc).strip()
-    return isinstance(exc, (JndlabError, ValueError)) and bool(text) and "\n" not in text
+    return isinstance(exc, (JndlabError, CheckError)) and "\n" not in text and str(data) in text
 
 
 @settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -234,14 +237,14 @@ def test_fit_and_run_give_the_untampered_result_or_refuse_in_one_line(lab, tmp_p
     try:
         fitted = fit_folder(data, FIT).summary()
     except Exception as exc:  # noqa: BLE001  (the property: a refusal must be one line of a user error)
-        assert one_line(exc), (t, repr(exc))
+        assert one_line(exc, data), (t, repr(exc))
         assert checksums(data) == before
     else:
         assert fitted == lab.fit, t
     try:
         resumed = lab.run("p3", data)
     except Exception as exc:  # noqa: BLE001
-        assert one_line(exc), (t, repr(exc))
+        assert one_line(exc, data), (t, repr(exc))
         assert checksums(data) == before, t  # nothing on disk changes when resume refuses
     else:
         assert resumed.state == "completed" and _rows(resumed.tsv) == lab.p3_rows, t
