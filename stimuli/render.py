@@ -34,6 +34,7 @@ immutable), so drawing a new stimulus per trial compiles nothing and uploads onl
 
 from __future__ import annotations
 
+import functools
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -88,6 +89,26 @@ def _code_index(table: np.ndarray, cells: int = INDEX_CELLS) -> np.ndarray:
     grid = (np.arange(cells + 1, dtype=np.float32) / np.float32(cells)).astype(np.float32)
     c0 = np.searchsorted(table.astype(np.float32), grid, side="right") - 1
     return np.clip(c0, 0, table.size - 2).astype(np.float32)
+
+
+def _make_current(ctx) -> None:
+    """Make ``ctx`` the current GL context, and leave it so.
+
+    (moderngl's ``with ctx`` is not used: on leaving, glcontext restores the context that was current when ``ctx``
+    was *created*, for a standalone context none at all, so a ``with`` would leave the caller without one.)
+    """
+    ctx.__enter__()
+
+
+def _in_context(method):
+    """Run a GL method with its object's context current: GL calls go to whatever context is current, so a second
+    renderer, a window or a probe context made since would otherwise receive them (a review found a renderer reading
+    all-zero codes after another was created)."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        _make_current(self.ctx)
+        return method(self, *args, **kwargs)
+    return wrapper
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,6 +193,7 @@ class GpuMesh:
                 raise ValueError(f"values: expected one value per vertex ({v.shape[0]}), got shape {vals.shape}")
             data[:, :, 7] = vals[f]
         ctx = renderer.ctx
+        self.ctx = ctx
         self.n_faces = m
         self.has_values = values is not None
         self.vbo = ctx.buffer(data.tobytes())
@@ -179,6 +201,7 @@ class GpuMesh:
         self.vao_shade = ctx.vertex_array(renderer._prog_shade, content, skip_errors=True)
         self.vao_id = ctx.vertex_array(renderer._prog_id, content, skip_errors=True)
 
+    @_in_context
     def release(self) -> None:
         for obj in (self.vao_shade, self.vao_id, self.vbo):
             obj.release()
@@ -280,6 +303,7 @@ class Renderer:
         self._transient: list[GpuMesh] = []
         self._cache: OrderedDict[int, tuple[weakref.ref, GpuMesh]] = OrderedDict()
         self._id_fbos: dict[tuple[int, int], tuple] = {}
+        _make_current(ctx)
         self._build()
 
     # ------------------------------------------------------------------ construction
@@ -365,6 +389,7 @@ class Renderer:
 
     # ------------------------------------------------------------------ meshes
 
+    @_in_context
     def upload(self, mesh, *, values=None) -> GpuMesh:
         """Upload a mesh (anything with ``vertices`` (n, 3) and ``faces`` (m, 3)) for drawing.
 
@@ -404,6 +429,7 @@ class Renderer:
 
     # ------------------------------------------------------------------ drawing
 
+    @_in_context
     def draw(self, mesh, camera: Camera, light, *, values=None, value_range=None, colormap=None) -> None:
         """Draw one mesh over the whole frame.
 
@@ -432,6 +458,7 @@ class Renderer:
         items = [_Item(gpu, (0, 0, w, h), camera.view_projection() @ gpu.model, resolve_light(light, camera), 0, vr)]
         self._render(items)
 
+    @_in_context
     def draw_pair(self, reference, test, camera: Camera, light) -> None:
         """Draw ``reference`` in the left half and ``test`` in the right half, with one camera and light.
 
@@ -457,10 +484,12 @@ class Renderer:
         ]
         self._render(items)
 
+    @_in_context
     def draw_stimulus(self, stimulus) -> None:
         """Draw a :class:`~stimuli.csf.CSFStimulus` or :class:`~stimuli.masking.MaskingStimulus` (reference left)."""
         self.draw_pair(stimulus.reference, stimulus.test, stimulus.camera, stimulus.light)
 
+    @_in_context
     def show_uniform(self, luminance: float) -> None:
         """Fill the frame with one linear luminance (through the transfer and dithering)."""
         lum = _level(luminance, "luminance")
@@ -470,6 +499,7 @@ class Renderer:
         self._items = []
         self._encode()
 
+    @_in_context
     def show_image(self, image, *, background: float | None = None) -> None:
         """Show a linear-luminance image centred on a uniform background (e.g. instructions drawn with Pillow).
 
@@ -514,6 +544,7 @@ class Renderer:
             raise ValueError(f"region_px={region_px!r}: must lie inside the {w}x{h} frame")
         return (x0, y0, rw, rh)
 
+    @_in_context
     def read_linear(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Linear light of the last frame before encoding (resolved if multisampled), ``(H, W, 3)`` float32.
 
@@ -525,10 +556,12 @@ class Renderer:
         a = np.frombuffer(raw, dtype=np.float32).reshape(rh, rw, 4)
         return np.ascontiguousarray(a[::-1, :, :3])
 
+    @_in_context
     def read_luminance(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Linear luminance of the last frame before encoding, ``(H, W)`` float32 (the red channel)."""
         return np.ascontiguousarray(self.read_linear(region_px=region_px)[:, :, 0])
 
+    @_in_context
     def read_encoded(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The output as encoded values in [0, 1] (``code / N`` when quantised), ``(H, W, 3)`` float32.
 
@@ -539,6 +572,7 @@ class Renderer:
         a = np.frombuffer(raw, dtype=np.float32).reshape(rh, rw, 3)
         return np.ascontiguousarray(a[::-1])
 
+    @_in_context
     def read_codes(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Display codes of the output, ``(H, W, 3)`` uint16 (0..255 or 0..1023)."""
         if self.output_bits is None:
@@ -546,16 +580,19 @@ class Renderer:
         n = max_code(self.output_bits)
         return np.rint(self.read_encoded(region_px=region_px) * n).astype(np.uint16)
 
+    @_in_context
     def read_image(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The output as an 8-bit RGB image (``(H, W, 3)`` uint8), e.g. to save as PNG."""
         return np.clip(np.rint(self.read_encoded(region_px=region_px) * 255.0), 0, 255).astype(np.uint8)
 
+    @_in_context
     def read_displayed_luminance(self, *, region_px: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Normalised luminance the display emits, through the transfer, ``(H, W)`` float64 (red channel)."""
         if self.output_bits is None:
             return self.transfer.decode(self.read_encoded(region_px=region_px)[:, :, 0])
         return self.transfer.luminance_table(self.output_bits)[self.read_codes(region_px=region_px)[:, :, 0]]
 
+    @_in_context
     def read_face_ids(self, *, region_px: tuple[int, int, int, int] | None = None, scale: int = 1) -> FaceIds:
         """Render the face-id pass of the last :meth:`draw` / :meth:`draw_pair` and read it.
 
@@ -628,6 +665,7 @@ class Renderer:
         slot = np.where(face >= 0, np.rint(a[:, :, 1]).astype(np.int64), -1)
         return FaceIds(face=face, slot=slot, region_px=(x0, y0, rw, rh), scale=k)
 
+    @_in_context
     def finish(self) -> None:
         """Wait until the GPU has finished the frame (for timing)."""
         self.ctx.finish()
@@ -749,6 +787,13 @@ class Renderer:
 
     def release(self) -> None:
         """Free every GL object (and the context, if :meth:`offscreen` created it)."""
+        self._release_objects()
+        if self._owned_ctx is not None:
+            self._owned_ctx.release()
+            self._owned_ctx = None
+
+    @_in_context
+    def _release_objects(self) -> None:
         for _, gpu in self._cache.values():
             gpu.release()
         self._cache.clear()
@@ -767,9 +812,6 @@ class Renderer:
         if self._output_fbo is not None and self._window is None:
             self._output_fbo.release()
         self._items = None
-        if self._owned_ctx is not None:
-            self._owned_ctx.release()
-            self._owned_ctx = None
 
     def __enter__(self) -> "Renderer":
         return self

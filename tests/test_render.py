@@ -124,6 +124,29 @@ def test_ambient_and_background_levels(gl_context):
         assert np.allclose(lum[ids.face < 0], 0.1, atol=1e-7)
 
 
+def test_a_renderer_draws_into_its_own_context_whatever_context_is_current(gl_context, mesh_path):
+    """GL calls go to the current context: a second context made (or released) after a renderer used to receive
+    them, and the first renderer then read an all-black frame (found by a review)."""
+    import moderngl
+
+    cow = load_mesh(mesh_path("cow.obj"))
+
+    def picture(r):
+        r.draw(cow, Camera.framing(cow.bounds(), viewport_px=r.size_px), "front")
+        return r.read_codes()
+
+    with Renderer(gl_context, (64, 48), dither=False) as r1:
+        first = picture(r1)
+        assert np.mean(first > 0) > 0.1  # a picture of the cow (12 % of the frame), not an empty one
+        other = Renderer.offscreen((64, 48), dither=False)  # a second context, made current by its creation
+        np.testing.assert_array_equal(picture(r1), first)
+        np.testing.assert_array_equal(picture(other), first)
+        other.release()
+        probe = moderngl.create_standalone_context(backend="egl")  # a probe, as experiments.screens.gl_limits makes
+        probe.release()
+        np.testing.assert_array_equal(picture(r1), first)
+
+
 # --------------------------------------------------------------------------- the paper's stimuli, rendered
 
 
