@@ -4,8 +4,9 @@ Geometry.  The plane is the regular (equilateral) triangular lattice of
 :func:`stimuli.geometry.triangular_lattice`, centred on the model origin (the camera's target, see
 :func:`stimuli.lab.stimulus_camera`), tilted back by ``tilt_deg`` about the horizontal axis
 (:func:`stimuli.geometry.tilted_plane_basis`: in-plane axes ``U`` = model x, ``W``; normal ``N``).
-Its side spans ``extent_deg`` of visual angle at the observer's eye
-(``2 * viewing_distance_cm * tan(extent_deg / 2)`` cm in the plane).  The paper says "regular
+Its side spans at least ``extent_deg`` of visual angle at the observer's eye
+(``2 * viewing_distance_cm * tan(extent_deg / 2)`` cm in the plane; the lattice is rounded up to whole
+columns and rows: 8.02 x 8.75 deg at 1.12 cpd, 8.05 x 8.11 deg at 16 cpd for 8 deg asked).  The paper says "regular
 plane"; we choose the equilateral lattice because every face pair of it has the same in-plane cycle
 (``sqrt(3) * edge``), so the density sets one frequency (up to foreshortening).
 
@@ -24,8 +25,9 @@ plane's horizontal cross-section: ``l = -sin(light_polar_deg) * U + cos(light_po
 ``light_polar_deg`` (default 60 deg) from the plane's normal, coming from the observer's left.  The
 undisplaced plane has luminance ``cos(light_polar_deg)`` (0.5 by default) everywhere.  With this
 light the displaced pair is the 1-ring pair to the right of the vertex (the face tilting away from
-the light against the flat face beyond it): its cycle runs horizontally from the displaced vertex to
-the lattice vertex ``sqrt(3) * edge`` to its right, so it is not foreshortened by the tilt, and any
+the light against the flat face beyond it): in the reference its cycle runs horizontally from the
+vertex to the lattice vertex ``sqrt(3) * edge`` to its right, so it is not foreshortened by the tilt (in
+the test the displaced end has moved along ``N``, which the solved edge length accounts for), and any
 contrast below 1 can be reached (the tilted face becomes black at contrast 1).
 
 Frequency.  The frequency of the displaced pair in the *test* mesh (displacement included; the

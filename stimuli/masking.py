@@ -46,7 +46,10 @@ threshold (paper's model, and a model with another CSF and masking).  Measured t
 contrast change among the other pairs is at most 0.98 times the target's
 (:attr:`MaskingStimulus.neighbour_contrast_ratio`, logged with every trial), and by the model's
 visibility ``delta_c / T`` (Eq. 8 at each pair's own mask contrast) the most visible other pair is
-at most 0.82 times as visible as the target (bounded by ``tests/test_stimuli_masking.py``).  The
+at most 0.82 times as visible as the target (bounded by ``tests/test_stimuli_masking.py``).  Outside that
+range the target need not dominate: measured at an increment of 0.01, masks of 0.15, 0.2, 0.3 and 0.5 give
+ratios of 1.03, 4.5, 5.7 and 1.01 (the ratio is logged with every trial, and ``jndlab fit`` counts the trials
+where it is 1 or more).  The
 previous design (light at ``alpha = 0``, the upper end of the edge raised along its normal) changed
 neighbours 1.02-1.47 times as much as the target.
 
@@ -110,7 +113,8 @@ class MaskingStimulus:
         displaced vertex is not an end of its cycle).
     displacement : float, model units (cm)
     direction : (3,) float64
-        Unit displacement direction (the vertex normal of :attr:`vertex` in the reference).
+        Unit displacement direction: :data:`DIRECTION_IN_PAIR_FRAME` in the target pair's frame (module
+        docstring), nearly tangent to the surface, not the vertex normal.
     vertex : int
     pair : (4,) int64
         Target pair ``(e0, e1, a, b)``.
