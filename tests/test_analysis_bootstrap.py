@@ -142,7 +142,8 @@ def test_fit_folder_reports_intervals_with_their_monte_carlo_error(small_panel):
     assert s["psychometric"]["beta_ml"] > s["psychometric"]["beta"]  # QUEST placement: ML slopes are too steep
     assert s["ci95"]["beta"] == [iv["beta"]["lower"], iv["beta"]["upper"]]
     assert res.band("csf")[0].shape == (41,) and res.band("masking") is not None
-    assert s["bootstrap"]["replicates"] == 60 and s["bootstrap"]["pilot_replicates"] == 15
+    assert s["bootstrap"]["replicates"] == 60
+    assert s["bootstrap"]["pilot_replicates"] == max(10, round(boot.PILOT_FRACTION * 60))  # analysis.bootstrap.run
 
 
 def test_a_slope_the_replicates_cannot_fit_is_left_uncorrected_with_a_warning(tmp_path):

@@ -49,6 +49,7 @@ def test_csf_fit_recovers_exact_parameters():
     f = np.array([1.12, 2, 2.83, 4, 5.66, 8, 11.3, 16])
     fit = fit_csf(f, np.log10(truth(f)))
     np.testing.assert_allclose(fit.csf(f), truth(f), rtol=1e-6)
+    assert (fit.csf.a, fit.csf.f0, fit.csf.p) == pytest.approx((-10.0, 0.02, 0.7), rel=1e-6)  # the parameters too
     assert fit.rms_residual < 1e-6
 
 

@@ -217,7 +217,7 @@ def test_options_are_checked_before_reading(tmp_path, capsys):
 def test_power_command(capsys):
     code, out, err = run_cli(capsys, "--power", "--participants", "2,6", "--simulations", "300", "--effect", "0.4")
     assert code == 0, err
-    assert "Power of the JND-vs-uniform contrast" in out and "participants detect it" in out or "no size" in out
+    assert "Power of the JND-vs-uniform contrast" in out and ("participants detect it" in out or "no size" in out)
     code, out, err = run_cli(capsys, "--power", "--participants", "2,4", "--simulations", "200", "--json")
     d = json.loads(out, parse_constant=_no_nan)
     assert [p["n_participants"] for p in d["power"]["points"]] == [2, 4]

@@ -128,7 +128,11 @@ def test_quantize_draco_acceptance(mesh_path, tmp_path):
     assert {tuple(p) for p in np.asarray(decoded.points, dtype=np.float32)} == \
         {tuple(p) for p in positions.astype(np.float32)}
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert len(s["fmpd"]) == 4 and all(0 <= v <= 1 for v in s["fmpd"])
+    # each level's FMPD: jnd.fmpd.fmpd (checked against its authors' MATLAB in test_apps_fmpd.py) of the uniform grid
+    from jnd.fmpd import fmpd
+    from jnd.quantization import quantize
+
+    assert s["fmpd"] == pytest.approx([fmpd(mesh, quantize(mesh, b)) for b in range(9, 13)], rel=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -237,9 +238,8 @@ def test_long_faces_are_split_into_pieces_that_cover_them():
     np.testing.assert_allclose(d, brute_force(pts, Mesh(v, f)), rtol=0, atol=1e-12)
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one numba thread: nothing to compare the serial run with")
 def test_results_do_not_depend_on_the_number_of_threads(mesh_path):
-    import numba
-
     mesh = raw_mesh(mesh_path("cow.obj"))
     pts, _ = sample_surface(perturbed(mesh, "far"), 30_000, np.random.default_rng(4))
     idx = surface_index(mesh)

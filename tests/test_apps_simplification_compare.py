@@ -69,6 +69,17 @@ def test_scores_against_the_original(comparison):
     for m in (jnd, beyond, quadric):
         assert m.mrms > 0 and 0 < m.mrms_stderr < m.mrms
         assert 0 <= m.above_jnd < 1 and m.ratio_p99 > 0
+    # each figure is that of the mesh against the input, computed with the run's settings (8 lights, 20,000 samples,
+    # seed 0): jnd.simplification.simplification_score and jnd.mrms.mrms called here directly
+    from jnd.mrms import mrms
+    from jnd.profiler import Profiler
+    from jnd.simplification import simplification_score
+
+    prof = Profiler(comparison.original)
+    for m in (jnd, beyond, quadric):
+        direct = simplification_score(prof, m.mesh, light="independent", n_lights=8)
+        assert m.score == direct.score
+        assert m.mrms == mrms(comparison.original, m.mesh, n_samples=20_000, seed=0).mrms
     s = comparison.summary()
     assert s["schema_version"] == 1 and set(s["meshes"]) == {"jnd", "jnd_plus_5pct", "quadric"}
     assert s["meshes"]["quadric"]["score"] == quadric.score

@@ -13,7 +13,8 @@ import trimesh
 from jnd.mesh import load_mesh
 from jnd.params import model_to_toml
 from jnd.perception import CSF, PerceptualModel
-from jnd.profiler import profile
+from jnd import kernel
+from jnd.profiler import profile, profile_details
 
 
 def jndlab(*args, cwd=None):
@@ -35,8 +36,12 @@ def test_profile_writes_a_ply_that_trimesh_reads_with_a_jnd_property(tmp_path, m
     np.testing.assert_allclose(jnd, expected.astype(np.float32), rtol=1e-6)  # stored as float32
     assert summary["vertices"] == cow.n_vertices
     assert summary["jnd_median"] == pytest.approx(float(np.median(expected)))
-    for key in ("jnd_min", "jnd_max", "flagged_at_bound", "settings", "seconds"):
-        assert key in summary
+    # the summary's figures are those of the profile (a review found them only checked to exist)
+    details = profile_details(cow)
+    assert summary["jnd_min"] == pytest.approx(float(np.nanmin(expected)))
+    assert summary["jnd_max"] == pytest.approx(float(np.nanmax(expected)))
+    assert summary["flagged_at_bound"] == int(np.sum(details.flags & kernel.FLAG_AT_BOUND != 0)) > 0
+    assert summary["seconds"] > 0
     assert summary["settings"]["light"] == "front"
     assert summary["settings"]["display"]["resolution_px"] == [1920, 1080]
 
@@ -70,6 +75,9 @@ def test_profile_direction_file_and_params(tmp_path, mesh_path):
                     "--params", tmp_path / "params.toml")
     assert base.returncode == 0 and fitted.returncode == 0, base.stderr + fitted.stderr
     b, f = np.load(tmp_path / "base.npy"), np.load(tmp_path / "fit.npy")
+    # the file's directions were used: the profile along (0, 0, 1) everywhere, not along the normals
+    np.testing.assert_allclose(b, profile(cow, direction=dirs), rtol=1e-12)
+    assert not np.allclose(b, profile(cow), equal_nan=True)
     ok = np.isfinite(b) & (b < cow.diagonal() / 10)  # not at the bound
     assert np.median(f[ok] / b[ok]) < 0.7
 

@@ -151,6 +151,8 @@ def test_profile_json_reports_the_reorientation(tmp_path, mesh_path):
     res = _jndlab("profile", mesh_path("horse.ply"), "-o", tmp_path / "h.npy", "--json")
     assert res.returncode == 0, res.stderr
     orientation = json.loads(res.stdout)["orientation"]
+    # 96,966: every face of horse.ply (../shared/meshes/README.md: one closed component wound inward)
+    assert load_mesh(mesh_path("horse.ply"), orient=False).n_faces == 96966
     assert orientation["reoriented"] is True and orientation["faces_flipped"] == 96966
     assert orientation["inverted_components"] == 1
     res = _jndlab("profile", mesh_path("horse.ply"), "-o", tmp_path / "k.npy", "--json", "--keep-orientation")

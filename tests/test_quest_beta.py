@@ -30,7 +30,7 @@ def test_no_trials_gives_uniform_weights():
     b = np.array([2 ** (i / 4) for i in range(1, 17)])
     res = beta_analysis(Quest(-1.0, 0.5, **PARAMS))
     np.testing.assert_allclose(res.weights, np.full(16, 1 / 16), rtol=1e-12)
-    assert res.beta == pytest.approx(16 / np.sum(1 / b), rel=1e-12)  # 4.2266...
+    assert res.beta == pytest.approx(16 / np.sum(1 / b), rel=1e-12)  # the harmonic mean of the grid
     # sum(2**(-i/4)) = r (1 - r**16) / (1 - r), r = 2**-0.25: 4.9549; 16 / 4.9549 = 3.2291
     assert res.beta == pytest.approx(3.2291, abs=1e-4)
     assert res.beta_mean == pytest.approx(b.mean(), rel=1e-12)

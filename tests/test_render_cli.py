@@ -84,6 +84,14 @@ def test_ascii_ply_values_and_ranges(tmp_path, capsys, mesh_path):
     code, _, err = _run(capsys, mesh_path("cow.obj"), "-o", tmp_path / "r.png", "--values", path, "--property",
                         "roughness", "--range", "0,100", "--width", 64, "--height", 48)
     assert code == 0, err
+    # the range is the colour map's: another range gives another picture of the mesh (the bar's labels aside)
+    code, _, err = _run(capsys, mesh_path("cow.obj"), "-o", tmp_path / "r2.png", "--values", path, "--property",
+                        "roughness", "--range", "0,2000", "--width", 64, "--height", 48)
+    assert code == 0, err
+    a = np.asarray(Image.open(tmp_path / "r.png").convert("RGB"))[:, :64].astype(int)
+    b = np.asarray(Image.open(tmp_path / "r2.png").convert("RGB"))[:, :64].astype(int)
+    lit = a.sum(axis=2) > 0
+    assert lit.any() and np.mean(np.any(a[lit] != b[lit], axis=1)) > 0.5
 
 
 def test_calibration_file_changes_the_picture(capsys, tmp_path, mesh_path):
@@ -99,6 +107,22 @@ def test_calibration_file_changes_the_picture(capsys, tmp_path, mesh_path):
     c = np.asarray(Image.open(tmp_path / "c.png")).astype(int)
     assert np.any(g != c)
     assert json.loads(stdout)["transfer"]["codes"] == [0, 128, 255]
+    # The picture is the calibration's: the same scene drawn by a Renderer with Calibration.from_json of the file,
+    # the command's camera (framing at 60 deg), front light, no dither and no ambient.
+    from jnd.display import Camera
+    from jnd.lighting import resolve_light
+    from stimuli.render import Renderer
+    from stimuli.transfer import Calibration
+
+    cow = load_mesh(mesh_path("cow.obj"))
+    camera = Camera.framing(cow.bounds(), fov_deg=60.0, viewport_px=(160, 120))
+    renderer = Renderer.offscreen((160, 120), transfer=Calibration.from_json(cal.read_text()), dither=False)
+    try:
+        renderer.draw(cow, camera, resolve_light("front", camera))
+        expected = renderer.read_image()
+    finally:
+        renderer.release()
+    np.testing.assert_array_equal(c[:, :, :3], expected)
 
 
 @pytest.mark.parametrize("extra, match", [

@@ -27,8 +27,15 @@ def _die_first(x):
     return x
 
 
+def _slow_first(x):
+    time.sleep(0.3 * x)  # the first job given ends last
+    return x * x
+
+
 def test_results_come_back_in_job_order():
     assert run_in_processes(_square, [3, 1, 2]) == [9, 1, 4]
+    # in submission order even when they finish in the opposite one (a review: trivial jobs end in the order they start)
+    assert run_in_processes(_slow_first, [2, 1, 0]) == [4, 1, 0]
 
 
 def test_a_worker_error_is_raised_in_the_caller():

@@ -31,8 +31,13 @@ def test_stimulus_set_builds_matched_noises_and_fills_mrms(tmp_path, mesh_path):
     assert mrms["jnd"] > mrms["roughness"] > 0 and mrms["jnd"] > mrms["uniform"] > 0
     assert (tmp_path / "done.tsv").read_text().startswith("# a comment kept in the output")
     original = load_mesh(ref)
+    from jnd.mrms import MrmsReference
+
+    reference = MrmsReference(original, n_samples=20000, seed=0)  # the command's --samples, and its seed 0
     for e in entries:
         noisy = load_mesh(e.stimulus_path)
+        # the list's mrms column: jnd.mrms of the noisy mesh against its reference (6 significant digits)
+        assert e.mrms == pytest.approx(reference.mrms(noisy).mrms, rel=1e-5)
         # the list's fmpd column: jnd.fmpd of the noisy mesh against its reference (6 significant digits)
         assert e.fmpd == pytest.approx(fmpd(original, noisy), rel=1e-5, abs=1e-9) and 0 < e.fmpd <= 1
         assert noisy.n_vertices == original.n_vertices
