@@ -289,7 +289,7 @@ def check_resumable(ctx: SessionContext, sidecar: dict) -> None:
 
 
 def _differences(a, b, prefix: str) -> list[tuple[str, object, object]]:
-    """The dotted keys where two JSON values differ, with both values (the first of a list that differs)."""
+    """The dotted keys where two JSON values differ, with both values (dicts compared key by key, lists whole)."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = []
         for k in sorted(set(a) | set(b), key=str):
