@@ -77,7 +77,8 @@ QUALITY = "quality"
 _PLY_TYPE_NAMES = {"<f8": "double", "<f4": "float", "<i4": "int"}
 
 
-def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: str | None = None) -> bytes:
+def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: str | None = None,
+                    comments: tuple[str, ...] = ()) -> bytes:
     """A binary little-endian PLY of ``mesh`` with extra per-vertex properties.
 
     Coordinates are stored as ``double`` (no precision lost on large models); float arrays as
@@ -86,8 +87,12 @@ def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: 
     ignores any other property name).  trimesh and ParaView read every property.  (trimesh's own
     exporter stores coordinates as ``float`` only.)  The bytes are those ``plyfile`` writes for the
     same element descriptions (``tests/test_jnd_ply_output.py``), built from two numpy records instead:
-    plyfile writes list properties row by row, 1.3 s for horse.ply's 96,966 faces.
+    plyfile writes list properties row by row, 1.3 s for horse.ply's 96,966 faces.  ``comments``: more
+    header comment lines (one line of printable ASCII each), after jndlab's own.
     """
+    for c in comments:
+        if not (c.isascii() and c.isprintable()):
+            raise ValueError(f"comments: {c!r} is not one line of printable ASCII")
     n = mesh.n_vertices
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
     arrays = {}
@@ -112,22 +117,25 @@ def ply_with_values(mesh: Mesh, values: dict[str, np.ndarray], *, quality_from: 
     face = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("vertex_indices", "<i4", (3,))])  # packed: 13 bytes
     face["n"] = 3
     face["vertex_indices"] = mesh.faces
-    header = ["ply", "format binary_little_endian 1.0", "comment written by jndlab", f"element vertex {n}"]
+    header = ["ply", "format binary_little_endian 1.0", "comment written by jndlab", *(f"comment {c}" for c in comments),
+              f"element vertex {n}"]
     header += [f"property {_PLY_TYPE_NAMES[dt]} {name}" for name, dt in fields]
     header += [f"element face {mesh.n_faces}", "property list uchar int vertex_indices", "end_header"]
     return ("\n".join(header) + "\n").encode("ascii") + vert.tobytes() + face.tobytes()
 
 
 def write_values(path, mesh: Mesh, values: dict[str, np.ndarray], *, overwrite: bool = False,
-                 quality_from: str | None = None) -> Path:
+                 quality_from: str | None = None, comments: tuple[str, ...] = ()) -> Path:
     """Write per-vertex values by extension: ``.ply`` (mesh + properties), ``.npy`` (first array) or ``.csv``.
 
-    ``quality_from`` names the array that a PLY also carries as ``quality`` (:func:`ply_with_values`).
+    ``quality_from`` names the array that a PLY also carries as ``quality``, ``comments`` its extra header
+    comments (:func:`ply_with_values`).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".ply":
-        return atomic_write_bytes(path, ply_with_values(mesh, values, quality_from=quality_from), overwrite=overwrite)
+        return atomic_write_bytes(path, ply_with_values(mesh, values, quality_from=quality_from, comments=comments),
+                                  overwrite=overwrite)
     if suffix == ".npy":
         import io
 
@@ -142,6 +150,17 @@ def write_values(path, mesh: Mesh, values: dict[str, np.ndarray], *, overwrite: 
             lines.append(str(i) + "," + ",".join(_fmt(c[i]) for c in cols))
         return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite)
     raise JndlabError(f"{path}: unsupported output extension {path.suffix!r} (expected .ply, .npy or .csv)")
+
+
+def ply_comments(path) -> list[str]:
+    """The header comments of a PLY file (without the ``comment`` keyword); [] for a file that is not a PLY."""
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return []
+    lines = head[:end].decode("ascii", errors="replace").splitlines()
+    return [ln[len("comment "):] for ln in lines if ln.startswith("comment ")]
 
 
 def _fmt(x) -> str:

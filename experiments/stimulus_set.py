@@ -5,14 +5,17 @@ For every (reference, noise level, direction) of the list, the JND-modulated noi
 seen from the list's viewing distance), then the uniform and roughness noises of the same level
 are scaled so that the JND mesh has the largest MRMS (:func:`jnd.noise.match_mrms`).  Signs and
 directions come from one seed, the same for the three methods.  Each stimulus is written where
-the list says.  A group whose files all exist is kept as it is (never regenerated or replaced) and
-its MRMS measured; a group with only some of its files is refused, since its matched noises would
-then be matched to another run's JND noise.  The list is written out again with its ``mrms``
-column filled in.
+the list says, with its recipe in a PLY header comment (``jndlab-stimulus {...}``: method, level,
+direction, seed, the reference's SHA-256, the display, the MRMS samples, the orientation).  A group
+whose files all exist is kept as it is (never regenerated or replaced) and its MRMS measured, if
+every file is a noisy copy of its reference (its vertex count and faces) made with this run's
+recipe; a group with only some of its files is refused, since its matched noises would then be
+matched to another run's JND noise.  The list is written out again with its ``mrms`` column filled in.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,8 +26,8 @@ from jnd.display import Display
 from jnd.errors import JndlabError
 from jnd.mesh import load_mesh
 
-from .outputs import atomic_write_text, write_values
-from .protocol import load_stimulus_list
+from .outputs import atomic_write_text, ply_comments, write_values
+from .protocol import file_sha256, load_stimulus_list
 
 NOISE_METHODS = ("jnd", "uniform", "roughness")
 
@@ -63,16 +66,20 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
 
     list_path, output_list = Path(list_path), Path(output_list)
     entries = _checked_entries(list_path, output_list, overwrite_list=overwrite_list)
+    display = display or Display()
     groups: dict[Path, list] = {}
     for e in entries:
         groups.setdefault(Path(e.reference_path).resolve(), []).append(e)
+    settings = {"seed": int(seed), "display": display.to_dict(), "n_samples": int(n_samples), "orient": bool(orient)}
+    recipes = {e.stimulus: recipe(e, reference_sha256=file_sha256(ref), **settings)
+               for ref, group in groups.items() for e in group}
     # Everything that can be refused is refused before anything is written.
-    finished = _finished_groups(list_path, groups)
+    finished = _finished_groups(list_path, groups, recipes)
     built: dict[str, BuiltStimulus] = {}
     for ref_path, group in groups.items():
         start = time.perf_counter()
         mesh = load_mesh(ref_path, orient=orient)
-        profiler = Profiler(mesh, display=display or Display())
+        profiler = Profiler(mesh, display=display)
         reference = MrmsReference(mesh, n_samples=n_samples, seed=0)
         fmpd_reference = FmpdReference(mesh)
         for level, direction, todo in _by_level_and_direction(group):
@@ -80,7 +87,7 @@ def build_stimulus_set(list_path, output_list, *, seed: int = 1, display: Displa
                 built.update(_measure_existing(list_path, todo, reference, fmpd_reference))
             else:
                 built.update(_generate(mesh, todo, level=level, direction=direction, seed=seed, profiler=profiler,
-                                       reference=reference, fmpd_reference=fmpd_reference))
+                                       reference=reference, fmpd_reference=fmpd_reference, recipes=recipes))
         if mesh.orientation.describe():
             say(f"{ref_path.name}: {mesh.orientation.describe()}")
         say(f"{ref_path.name}: {len(group)} stimuli ({sum(built[e.stimulus].written for e in group)} written) "
@@ -115,9 +122,46 @@ def _by_level_and_direction(group: list):
         yield level, direction, [e for e in group if (e.noise_level, e.direction) == (level, direction)]
 
 
-def _finished_groups(list_path: Path, groups: dict) -> set:
+#: The PLY header comment that carries a stimulus's recipe (:func:`recipe`).
+RECIPE_COMMENT = "jndlab-stimulus "
+
+
+def recipe(entry, *, reference_sha256: str, seed: int, display: dict, n_samples: int, orient: bool) -> dict:
+    """What makes a stimulus: its list entry's noise, the reference's bytes and the run's settings."""
+    return {"noise_method": entry.noise_method, "noise_level": float(entry.noise_level), "direction": entry.direction,
+            "seed": seed, "reference_sha256": reference_sha256, "display": display, "n_samples": n_samples,
+            "orient": orient}
+
+
+def _recipe_of(path) -> dict | None:
+    for c in ply_comments(path):
+        if c.startswith(RECIPE_COMMENT):
+            try:
+                return json.loads(c[len(RECIPE_COMMENT):])
+            except ValueError:
+                return None
+    return None
+
+
+def _check_recipe(list_path: Path, entry, wanted: dict) -> None:
+    """A kept stimulus must have been made with this run's recipe (a changed seed, level, display, sample count or
+    reference would otherwise keep meshes the list no longer describes)."""
+    found = _recipe_of(entry.stimulus_path)
+    if found is None:
+        raise JndlabError(f"{list_path}: line {entry.line}: stimulus {entry.stimulus} exists without a jndlab-stimulus "
+                          "recipe (made by another tool or an older jndlab); remove its group's files and rerun")
+    differ = [k for k in wanted if found.get(k) != json.loads(json.dumps(wanted[k]))]
+    if differ:
+        k = differ[0]
+        raise JndlabError(f"{list_path}: line {entry.line}: stimulus {entry.stimulus} was made with {k}={found.get(k)!r}, "
+                          f"this run has {wanted[k]!r}; remove its group's files and rerun, or rerun with the settings "
+                          "it was made with")
+
+
+def _finished_groups(list_path: Path, groups: dict, recipes: dict) -> set:
     """The ``(reference, level, direction)`` whose stimuli all exist; a group with only some of them is
-    refused, as is an existing stimulus that is not a mesh or is the reference itself."""
+    refused, as is an existing stimulus that is not a mesh, is the reference itself, is not a noisy copy
+    of it, or was made with another recipe."""
     finished: set = set()
     for ref_path, group in groups.items():
         for level, direction, todo in _by_level_and_direction(group):
@@ -133,6 +177,7 @@ def _finished_groups(list_path: Path, groups: dict) -> set:
                 ref_mesh = load_mesh(ref_path)
                 for e in todo:
                     _check_not_the_reference(list_path, e, load_mesh(e.stimulus_path), ref_mesh)
+                    _check_recipe(list_path, e, recipes[e.stimulus])
     return finished
 
 
@@ -150,7 +195,7 @@ def _measure_existing(list_path: Path, todo: list, reference, fmpd_reference) ->
 
 
 def _generate(mesh, todo: list, *, level: float, direction: str, seed: int, profiler, reference,
-              fmpd_reference) -> dict:
+              fmpd_reference, recipes: dict) -> dict:
     """One group's stimuli: the JND noise at ``level``, the other methods matched to its MRMS; each written."""
     from jnd.noise import NoiseOptions, add_noise, match_mrms
 
@@ -167,7 +212,8 @@ def _generate(mesh, todo: list, *, level: float, direction: str, seed: int, prof
                             jnd_noise=jnd_noise, reference=reference, jnd_mrms=jnd_m)
             noise, value = mr.noise, mr.mrms.mrms
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_values(path, noise.mesh, {"magnitude": noise.magnitude})
+        comment = RECIPE_COMMENT + json.dumps(recipes[e.stimulus], separators=(",", ":"), sort_keys=True)
+        write_values(path, noise.mesh, {"magnitude": noise.magnitude}, comments=(comment,))
         built[e.stimulus] = BuiltStimulus(e.stimulus, True, value, noise.options.level,
                                           fmpd_reference.distance(noise.mesh))
     return built

@@ -107,6 +107,20 @@ def test_stimulus_set_refuses_a_kept_stimulus_made_from_another_mesh(mesh_path, 
     assert snapshot(tmp_path) == before
 
 
+def test_stimulus_set_refuses_to_keep_a_stimulus_without_its_recipe(mesh_path, tmp_path):
+    """A noisy copy of the reference written by another tool (no jndlab-stimulus comment): what made it is unknown."""
+    from jnd.mesh import load_mesh
+    from experiments.outputs import write_values
+
+    cow = load_mesh(mesh_path("cow.obj"))
+    lst = _list(tmp_path, mesh_path("cow.obj"), "foreign.ply")
+    write_values(lst.parent / "foreign.ply", cow.with_vertices(cow.vertices * (1 + 1e-3)), {})
+    before = snapshot(tmp_path)
+    proc = run("stimulus-set", lst, "-o", lst.parent / "out.tsv")
+    refused(proc, "stimulus-set", r"line 2: stimulus foreign\.ply exists without a jndlab-stimulus recipe")
+    assert snapshot(tmp_path) == before
+
+
 def test_stimulus_set_refuses_a_stimulus_identical_to_its_reference(mesh_path, tmp_path):
     # A stimulus file that is a copy of its reference (MRMS 0), and a level 0 (which would make one).
     cow = mesh_path("cow.obj")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -49,6 +50,16 @@ def test_stimulus_set_builds_matched_noises_and_fills_mrms(tmp_path, mesh_path):
     assert again.returncode == 2 and "already exists" in again.stderr
     again = run("--overwrite")
     assert again.returncode == 0 and "0 stimuli written, 3 kept" in again.stdout
+    assert before == {e.stimulus: e.stimulus_path.stat().st_mtime_ns for e in load_stimulus_list(tmp_path / "done.tsv")}
+    # each file carries its recipe; a run with another seed refuses to keep meshes made with seed 1 (a review found
+    # existing files kept whatever made them)
+    from experiments.outputs import ply_comments
+
+    recipe = json.loads(next(c for c in ply_comments(entries[0].stimulus_path) if c.startswith("jndlab-stimulus "))
+                        .split(" ", 1)[1])
+    assert recipe["seed"] == 1 and recipe["n_samples"] == 20000 and recipe["noise_level"] == 1.0
+    other = run("--overwrite", "--seed", "2")
+    assert other.returncode == 2 and "was made with seed=1, this run has 2; remove its group's files" in other.stderr
     assert before == {e.stimulus: e.stimulus_path.stat().st_mtime_ns for e in load_stimulus_list(tmp_path / "done.tsv")}
 
 
