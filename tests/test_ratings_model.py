@@ -98,6 +98,41 @@ def test_marginal_mean_uncertainty_is_that_of_crossed_effects():
     assert abs(crossed - nested) > 0.05 * crossed
 
 
+def test_fixed_effect_covariance_at_a_variance_on_its_boundary():
+    """Each participant's scores centred (as --zscore does): the participant variance is 0 by construction.  The
+    fixed-effect covariance is then (X' V^-1 X)^-1 at the estimates, not MixedLM's joint inverse Hessian, which is
+    singular there (a review measured SEs of 1.3e6, and unequal pairwise SEs on a balanced design).  Balanced:
+    each pairwise contrast's SE is sqrt(MS_E * 2 / 384), all three equal (as in the test above)."""
+    t = gaussian_study(seed=3)
+    t["score"] = t["score"] - t.groupby("participant")["score"].transform("mean")
+    res = fit_mixed_model(t)
+    assert res.variances["participant"] < 1e-6 * res.variances["residual"]  # on the boundary, as intended
+    ses = [c.se for c in res.contrasts]
+    assert len(ses) == 3 and max(ses) == pytest.approx(min(ses), rel=1e-9)
+    assert ses[0] == pytest.approx(np.sqrt(res.variances["residual"] * 2 / 384), rel=1e-9)
+    # the marginal means' SEs: that of crossed mesh effects and residuals only (participant variance 0)
+    v = res.variances
+    se = res.marginal_means.set_index("method")["se"]
+    for m in METHODS:
+        assert se[m] == pytest.approx(np.sqrt(v["participant"] / 8 + v["reference"] / 6 + v["residual"] / 384),
+                                      rel=1e-3)
+
+
+def test_fixed_effect_covariance_is_mixedlms_away_from_the_boundary():
+    from statsmodels.regression.mixed_linear_model import MixedLM
+
+    from analysis.ratings.model import _design, _fixed_covariance, _vc_spec
+
+    t = gaussian_study(seed=2)
+    x, *_ = _design(t)
+    vc, names = _vc_spec(t, random_method_effects=False)
+    res = MixedLM(t["score"].to_numpy(float), x, groups=np.zeros(len(t)), exog_re=np.zeros((len(t), 0)),
+                  exog_vc=vc).fit(reml=True)
+    ours = _fixed_covariance(x, [m[0] for m in vc.mats], list(res.vcomp), float(res.scale))
+    theirs = np.asarray(res.cov_params())[: x.shape[1], : x.shape[1]]
+    np.testing.assert_allclose(ours, theirs, rtol=1e-4, atol=1e-10)
+
+
 def simulated(n_participants, effect, seed, n_references=5):
     rater = SimulatedRater()
     rows, y = simulate_ratings(StudyDesign.paper(n_references=n_references), n_participants, n_studies=1,

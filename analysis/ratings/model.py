@@ -27,8 +27,8 @@ same on every mesh and for everyone.
 
 Contrasts.  A method's marginal mean is the mean of its cells' coefficients over the level x
 direction cells (equal weights); the contrast between two methods is the difference of marginal
-means, ``c' beta``, with a Wald z test (``z = c' beta / sqrt(c' V c)``, ``V`` the REML covariance of
-the fixed effects; the normal reference is what MixedLM reports, and it is accurate here because a
+means, ``c' beta``, with a Wald z test (``z = c' beta / sqrt(c' V c)``, ``V`` the REML plug-in covariance
+of the fixed effects, ``(X' V_y^-1 X)^-1`` at the estimated variance components; the normal reference is what MixedLM reports, and it is accurate here because a
 within-participant contrast has hundreds of residual degrees of freedom).  The three pairwise
 p-values are Holm-corrected.  The effect size is Westfall, Kenny & Judd's (2014) ``d`` for crossed
 designs: the contrast over the square root of the sum of all variance components.
@@ -235,8 +235,8 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
                      "the factorial tests are left out and a contrast uses the cells both methods have")
     res = _fit_reml(t[column].to_numpy(dtype=float), x, vc, notes)
     beta = np.asarray(res.fe_params, dtype=float)
-    cov = np.asarray(res.cov_params(), dtype=float)[: len(beta), : len(beta)]
     vcomp = dict(zip(vc_names, np.asarray(res.vcomp, dtype=float).tolist()))
+    cov = _fixed_covariance(x, [m[0] for m in vc.mats], [vcomp[n] for n in vc_names], float(res.scale))
     for name in vc_names:
         if vcomp[name] <= 1e-8 * max(res.scale, 1e-12):
             notes.append(f"the {name} variance is estimated at 0 (on the boundary)")
@@ -259,6 +259,29 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
     return MixedModelResult(formula, len(t), int(t["participant"].nunique()), int(t["reference"].nunique()),
                             variances, fixed, marginal, tuple(tests), contrasts, main, tuple(simple),
                             bool(res.converged), tuple(notes))
+
+
+def _fixed_covariance(x: np.ndarray, mats: list, variances: list, scale: float) -> np.ndarray:
+    """The REML plug-in covariance of the fixed effects, ``(X' V^-1 X)^-1`` with ``V = sum_k s_k Z_k Z_k' +
+    scale I`` at the estimated variance components (Searle, Casella & McCulloch 1992, ch. 6).
+
+    Not ``MixedLM``'s ``cov_params()``: that inverts the Hessian of the likelihood in all parameters at once,
+    which is singular when a variance component sits on its boundary at 0 (with ``--zscore`` the participant
+    variance is 0 by construction): a review measured marginal-mean SEs of 1.3e6 for 0.152 there, and the three
+    pairwise SEs of a balanced design 0.0462, 0.0456 and 0.0435 for 0.0416 each.  Away from the boundary the two
+    agree (``tests/test_ratings_model.py``).  ``V^-1`` through Woodbury's identity, with the components of
+    positive variance only (those at 0 add nothing to ``V``): a q x q system, q the number of random levels.
+    """
+    xtx = x.T @ x
+    kept = [(z, v) for z, v in zip(mats, variances) if v > 0]
+    if not kept:
+        return scale * np.linalg.inv(xtx)
+    z = np.hstack([np.asarray(m, dtype=float) for m, _ in kept])
+    d = np.concatenate([np.full(np.shape(m)[1], v) for m, v in kept])
+    a = np.diag(scale / d) + z.T @ z
+    zx = z.T @ x
+    xtvx = (xtx - zx.T @ np.linalg.solve(a, zx)) / scale
+    return np.linalg.inv(xtvx)
 
 
 def _fit_reml(y: np.ndarray, x: np.ndarray, vc: dict, notes: list):
