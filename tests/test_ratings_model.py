@@ -118,6 +118,43 @@ def test_fixed_effect_covariance_at_a_variance_on_its_boundary():
                                       rel=1e-3)
 
 
+def rounded_study(seed: int, *, sd_p: float = 0.0) -> pd.DataFrame:
+    """Whole ratings 0-5 (rounded and clipped): 10 participants (offsets SD ``sd_p``), 5 meshes (SD 0.3), 3 methods,
+    2 levels, 2 directions, 2 lights, noise SD 0.6: the generator of a review that found MixedLM's lbfgs stopping
+    short (seed 104), its random draws in the same order."""
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(0, sd_p, 10), rng.normal(0, 0.3, 5)
+    rng.normal(0, 0.0, (10, 3)), rng.normal(0, 0.0, (5, 3))  # (the review's method x participant / mesh draws, 0)
+    shift = {"jnd": 0.0, "roughness": -0.2, "uniform": 0.6}
+    rows = []
+    for p, li in itertools.product(range(10), ("front", "top-left")):
+        for r, m, lv, d in itertools.product(range(5), METHODS, (1.0, 2.0), ("normal", "random")):
+            latent = (5 * (lv / 1.5) ** 2 / (1 + (lv / 1.5) ** 2) + shift[m] + a[p] + b[r]
+                      + (0.1 if li == "front" else -0.1) + rng.normal(0, 0.6))
+            rows.append({"participant": f"p{p}", "reference": f"m{r}", "noise_method": m, "noise_level": lv,
+                         "direction": d, "light": li, "score": float(np.clip(np.round(latent), 0, 5))})
+    return pd.DataFrame(rows)
+
+
+def test_the_reml_fit_is_the_best_any_optimiser_finds():
+    """On the review's case lbfgs alone stops at participant 0.00105, mesh 0.150, REML log-likelihood 1.7 below
+    the optimum (participant 0, mesh 0.040, which bfgs, Powell and Nelder-Mead all find); the fit keeps the best."""
+    from analysis.ratings.model import _best_reml, _design, _fit_reml, _vc_spec
+
+    t = rounded_study(104)
+    x, *_ = _design(t)
+    vc, names = _vc_spec(t, random_method_effects=False)
+    y = t["score"].to_numpy(float)
+    best, vcomp = _best_reml(y, x, vc, names, [])
+    lbfgs = _fit_reml(y, x, vc, [], methods=("lbfgs",))
+    assert lbfgs.llf < best.llf - 1.0  # the data show the problem
+    for methods in (("bfgs",), ("powell",), ("nm",)):
+        assert _fit_reml(y, x, vc, [], methods=methods).llf <= best.llf + 1e-6, methods
+    assert vcomp["participant"] < 1e-4 and vcomp["reference"] == pytest.approx(0.040, abs=0.001)
+    res = fit_mixed_model(t)
+    assert res.variances["reference"] == pytest.approx(vcomp["reference"], rel=1e-12)
+
+
 def test_fixed_effect_covariance_is_mixedlms_away_from_the_boundary():
     from statsmodels.regression.mixed_linear_model import MixedLM
 

@@ -233,9 +233,9 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
         missing = [c for c in grid if c not in set(cells)]
         notes.append(f"{len(missing)} method x level x direction cells have no rating (first: {missing[0]}); "
                      "the factorial tests are left out and a contrast uses the cells both methods have")
-    res = _fit_reml(t[column].to_numpy(dtype=float), x, vc, notes)
+    y = t[column].to_numpy(dtype=float)
+    res, vcomp = _best_reml(y, x, vc, vc_names, notes)
     beta = np.asarray(res.fe_params, dtype=float)
-    vcomp = dict(zip(vc_names, np.asarray(res.vcomp, dtype=float).tolist()))
     cov = _fixed_covariance(x, [m[0] for m in vc.mats], [vcomp[n] for n in vc_names], float(res.scale))
     for name in vc_names:
         if vcomp[name] <= 1e-8 * max(res.scale, 1e-12):
@@ -261,6 +261,49 @@ def fit_mixed_model(table: pd.DataFrame, *, random_method_effects: bool = False,
                             bool(res.converged), tuple(notes))
 
 
+#: A variance component below this fraction of the residual variance is also tried at 0 (:func:`_best_reml`).
+BOUNDARY_TRY = 0.02
+
+
+def _best_reml(y: np.ndarray, x: np.ndarray, vc, names: list, notes: list):
+    """The REML fit, and its variance components by name; a component near 0 is also tried at 0.
+
+    MixedLM's optimisers can stop short of the optimum when a variance belongs on its boundary (a review found
+    a participant variance of 0.00105 with the mesh variance 0.150 where the REML optimum is 0 and 0.040, the
+    ANOVA estimate; REML log-likelihood 1.7 lower).  So each component below :data:`BOUNDARY_TRY` of the
+    residual variance is dropped in turn and the model refitted; a refit with a higher REML log-likelihood
+    (comparable: the fixed effects are the same) is kept, with that component at 0, until none is better.
+    """
+    from statsmodels.regression.mixed_linear_model import VCSpec
+
+    res = _fit_best(y, x, vc, notes)
+    vcomp = dict(zip(names, np.asarray(res.vcomp, dtype=float).tolist()))
+    kept = list(names)
+    improved = True
+    while improved and len(kept) > 1:
+        improved = False
+        for name in [n for n in kept if vcomp[n] < BOUNDARY_TRY * res.scale]:
+            rest = [n for n in kept if n != name]
+            idx = [names.index(n) for n in rest]
+            sub = VCSpec(rest, [vc.colnames[i] for i in idx], [vc.mats[i] for i in idx])
+            trial = _fit_best(y, x, sub, [])
+            if trial.converged and trial.llf > res.llf + 1e-9:
+                res, kept, improved = trial, rest, True
+                vcomp = {n: 0.0 for n in names}
+                vcomp.update(zip(rest, np.asarray(trial.vcomp, dtype=float).tolist()))
+                break
+    return res, vcomp
+
+
+def _fit_best(y: np.ndarray, x: np.ndarray, vc, notes: list):
+    """The better (higher REML log-likelihood) of two fits: lbfgs (then bfgs, then powell where it fails) and bfgs
+    alone.  lbfgs alone can converge far from the optimum: on one review case a mesh variance of 7.28 where bfgs,
+    powell and Nelder-Mead all find 0.040 (REML log-likelihood -1264.74 against -1256.41)."""
+    first = _fit_reml(y, x, vc, notes)
+    second = _fit_reml(y, x, vc, [], methods=("bfgs",))
+    return second if second.converged and second.llf > first.llf + 1e-9 else first
+
+
 def _fixed_covariance(x: np.ndarray, mats: list, variances: list, scale: float) -> np.ndarray:
     """The REML plug-in covariance of the fixed effects, ``(X' V^-1 X)^-1`` with ``V = sum_k s_k Z_k Z_k' +
     scale I`` at the estimated variance components (Searle, Casella & McCulloch 1992, ch. 6).
@@ -284,8 +327,8 @@ def _fixed_covariance(x: np.ndarray, mats: list, variances: list, scale: float) 
     return np.linalg.inv(xtvx)
 
 
-def _fit_reml(y: np.ndarray, x: np.ndarray, vc: dict, notes: list):
-    """The REML fit of one group of crossed variance components (lbfgs, then bfgs, then powell).
+def _fit_reml(y: np.ndarray, x: np.ndarray, vc: dict, notes: list, *, methods=("lbfgs", "bfgs", "powell")):
+    """The REML fit of one group of crossed variance components (``methods`` in turn: lbfgs, then bfgs, then powell).
 
     The optimisers' warnings become ``notes`` (appended to, each once): numpy's numerical warnings
     inside the line searches are only counted (and noted if the fit did not converge), and an earlier
@@ -297,7 +340,7 @@ def _fit_reml(y: np.ndarray, x: np.ndarray, vc: dict, notes: list):
     model = MixedLM(y, x, groups=np.zeros(len(y)), exog_re=np.zeros((len(y), 0)), exog_vc=vc)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = model.fit(reml=True, method=["lbfgs", "bfgs", "powell"])
+        res = model.fit(reml=True, method=list(methods))
     numeric = 0
     for w in caught:
         if issubclass(w.category, RuntimeWarning) and not issubclass(w.category, ConvergenceWarning):
