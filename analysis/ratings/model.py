@@ -16,7 +16,10 @@ intercept of its own (``exog_re`` with no column), and each factor is a variance
 design matrix holds one indicator column per participant (per mesh), all sharing one variance.
 Nesting one factor in the other (``groups=participant``) would instead give every participant their
 own, independent mesh effects.  ``tests/test_ratings_model.py`` checks the formulation against the
-ANOVA estimators, which REML equals on balanced data.
+ANOVA estimators, which REML equals on balanced data.  The REML fit is the best of two optimiser runs,
+with components near 0 also tried at 0 (:func:`_best_reml`: MixedLM's lbfgs alone can stop short when a
+variance belongs on its boundary), and the fixed effects' covariance is the plug-in ``(X' V^-1 X)^-1``
+(:func:`_fixed_covariance`).
 
 ``random_method_effects=True`` adds the variance components ``participant:method`` and
 ``reference:method`` (one intercept per participant x method, per mesh x method): the method
