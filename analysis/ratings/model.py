@@ -31,8 +31,11 @@ same on every mesh and for everyone.
 Contrasts.  A method's marginal mean is the mean of its cells' coefficients over the level x
 direction cells (equal weights); the contrast between two methods is the difference of marginal
 means, ``c' beta``, with a Wald z test (``z = c' beta / sqrt(c' V c)``, ``V`` the REML plug-in covariance
-of the fixed effects, ``(X' V_y^-1 X)^-1`` at the estimated variance components; the normal reference is what MixedLM reports, and it is accurate here because a
-within-participant contrast has hundreds of residual degrees of freedom).  The three pairwise
+of the fixed effects, ``(X' V_y^-1 X)^-1`` at the estimated variance components; the normal reference is
+what MixedLM reports, and it is accurate for the intercepts-only model because a within-participant
+contrast has hundreds of residual degrees of freedom; with ``random_method_effects`` a contrast has about
+``(meshes - 1) (methods - 1)`` of them, 8 for the shipped study, and the normal reference is optimistic:
+not corrected here).  The three pairwise
 p-values are Holm-corrected.  The effect size is Westfall, Kenny & Judd's (2014) ``d`` for crossed
 designs: the contrast over the square root of the sum of all variance components.
 
