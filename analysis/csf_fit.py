@@ -25,17 +25,19 @@ SE_FLOOR = 0.01
 def weights(se, n: int) -> np.ndarray:
     """Least-squares weights ``1 / max(se, SE_FLOOR)`` of ``n`` points ((n,) float64).
 
-    ``se`` None gives equal weights; a standard error that is NaN or not finite (a mean of one
-    session whose staircase had no spread to report) is floored like a small one, to ``SE_FLOOR``.
-    Used by both the CSF and the masking fit.
+    ``se`` None gives equal weights; a standard error that is NaN (a mean of one session whose
+    staircase had no spread to report) is floored like a small one, to ``SE_FLOOR``; an infinite one
+    (no information) gets weight 0.  Used by both the CSF and the masking fit.
     """
     if se is None:
         return np.ones(n)
     s = np.asarray(se, dtype=np.float64)
     if s.shape != (n,):
         raise ValueError(f"se: expected {n} standard errors, got shape {s.shape}")
-    s = np.where(np.isfinite(s), s, SE_FLOOR)
-    return 1.0 / np.maximum(s, SE_FLOOR)
+    w = 1.0 / np.maximum(np.where(np.isnan(s), SE_FLOOR, s), SE_FLOOR)  # 1 / inf = 0
+    if n and not np.any(w > 0):
+        raise ValueError(f"se: all {n} standard errors are infinite; there is nothing to fit")
+    return w
 
 
 @dataclass(frozen=True, eq=False)

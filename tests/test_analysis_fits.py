@@ -97,6 +97,15 @@ def test_a_nan_standard_error_is_floored_in_both_fits_not_a_scipy_error():
     se8_nan[5], se8_floor[5] = np.nan, SE_FLOOR
     assert fit_csf(f, ys, se8_nan).csf == fit_csf(f, ys, se8_floor).csf
     assert weights(se_nan, c.size)[2] == 1.0 / SE_FLOOR
+    # an infinite SE carries no information: weight 0, the same fit as without the point (a review found it given
+    # the largest weight)
+    se8_inf = se8.copy()
+    se8_inf[5] = np.inf
+    assert weights(se8_inf, f.size)[5] == 0.0
+    keep = np.arange(f.size) != 5
+    np.testing.assert_allclose(fit_csf(f, ys, se8_inf).csf(f), fit_csf(f[keep], ys[keep], se8[keep]).csf(f), rtol=1e-6)
+    with pytest.raises(ValueError, match="se: all 8 standard errors are infinite; there is nothing to fit"):
+        weights(np.full(8, np.inf), 8)
     with pytest.raises(ValueError, match="se: expected 7 standard errors"):
         fit_masking(c, y, se[:3])
 

@@ -113,3 +113,19 @@ def test_few_participants_note_and_repeats_are_presentations():
     t2 = pd.concat([t, t.assign(session="2", trial=t["trial"] + 10)])  # the same stimulus rated again
     m, names = presentation_matrix(t2)
     assert m.shape == (4, 3) and names == ["o01", "o02", "o03"]
+
+
+def test_presentations_not_normal_flag_nobody_below_22_participants_and_the_note_says_so():
+    """With N raters no score lies more than (N - 1) / sqrt(N) sample SDs from the mean (Samuelson): 4.36 at 21,
+    4.477 at 22, against the sqrt(20) = 4.472 limit of a presentation whose kurtosis is outside [2, 4]."""
+    for n, flagged in ((21, 0), (22, 1)):
+        one_outlier = [[0] * (n - 1) + [5]]  # kurtosis n - 2 + 1/(n - 1): far above 4, not normal
+        p, q, _, non_normal = bt500_counts(np.array(one_outlier, dtype=float))
+        assert non_normal == 1 and int(p.sum()) == flagged and int(q.sum()) == 0
+    matrix = [[0] * 20 + [5], HAND[0] + [2] * 11]
+    non_normal = bt500_counts(np.array(matrix, dtype=float))[3]
+    note = bt500_screening(table_of(matrix)).note
+    assert non_normal >= 1 and note == (f"{non_normal} presentations are not normal (beta2 outside 2-4); their limit, "
+                                        "sqrt(20) SD, cannot be reached with at most 21 participants per presentation "
+                                        "(it needs 22): they flag nobody")
+

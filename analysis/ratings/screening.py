@@ -18,7 +18,9 @@ Our choices, where BT.500 is silent: a presentation on which everyone agrees (``
 nobody (taken literally, ``u >= u_j + 0`` would flag everyone); a presentation rated by fewer than
 3 participants flags nobody (no spread to compare with).  With ``N`` raters no score can lie more
 than ``(N - 1) / sqrt(N)`` standard deviations from the mean, so with fewer than 6 participants the
-test cannot reject anyone (BT.500 asks for at least 15 observers): the report says so.
+test cannot reject anyone (BT.500 asks for at least 15 observers), and with fewer than 22 no score
+reaches the ``sqrt(20) S_j`` limit of a presentation judged not normal (4.36 SD at most with 21): such
+presentations flag nobody then.  The report says both.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ NORMAL_KURTOSIS = (2.0, 4.0)
 OUTSIDE_FRACTION = 0.05
 SYMMETRY = 0.3
 MIN_PARTICIPANTS_TO_REJECT = 6
+#: Fewest raters of a presentation for a score to reach sqrt(20) SD from the mean: (N - 1) / sqrt(N) >= sqrt(20).
+MIN_PARTICIPANTS_NOT_NORMAL = 22
 
 
 @dataclass(frozen=True)
@@ -155,6 +159,10 @@ def bt500_screening(table: pd.DataFrame) -> Screening:
     if n_max < MIN_PARTICIPANTS_TO_REJECT:
         note = (f"with at most {n_max} participants per presentation no rating can lie 2 SD from the mean: "
                 f"the screening cannot reject anyone below {MIN_PARTICIPANTS_TO_REJECT} (BT.500 asks for >= 15)")
+    elif n_non_normal and n_max < MIN_PARTICIPANTS_NOT_NORMAL:
+        note = (f"{n_non_normal} presentations are not normal (beta2 outside 2-4); their limit, sqrt(20) SD, cannot be "
+                f"reached with at most {n_max} participants per presentation (it needs {MIN_PARTICIPANTS_NOT_NORMAL}): "
+                "they flag nobody")
     return Screening("ITU-R BT.500 beta2", tuple(out), int(scores.shape[0]), n_non_normal, note)
 
 
