@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshError
+from .errors import JndlabError, MeshError
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".off", ".stl")
 #: Face indices at or beyond this are refused while parsing (they do not fit an int64 index array).
@@ -622,3 +622,47 @@ def _read_with_trimesh(data: bytes, suffix: str, path: Path) -> tuple[np.ndarray
     vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
     return vertices, faces
+
+
+# --------------------------------------------------------------------------- usable coordinates
+
+#: Coordinates the profile and the MRMS accept: a bounding-box diagonal in [1e-100, 1e100] model units
+#: (products of coordinates stay far from double-precision overflow and underflow), at least this fraction
+#: of the largest coordinate (double precision then resolves 1/4.5e7 of the model's extent).
+DIAGONAL_RANGE = (1e-100, 1e100)
+MIN_EXTENT_TO_COORDINATE = 1e-8
+
+
+def check_geometry(mesh: Mesh) -> float:
+    """The bounding-box diagonal of ``mesh``, or a :class:`JndlabError` naming what makes its coordinates unusable:
+    all vertices at one point, coordinates whose differences overflow, or an extent too small for
+    double precision to resolve beside the coordinates' magnitude."""
+    cached = mesh.__dict__.get("_checked_diagonal")  # meshes are immutable: checked once
+    if cached is not None:
+        return cached
+    src = mesh.source
+    used = mesh.referenced_vertices()
+    if used.size == 0:
+        raise JndlabError(f"{src}: no vertices")
+    lo, hi = mesh.bounds() if mesh.n_faces else (used.min(axis=0), used.max(axis=0))
+    magnitude = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = hi - lo
+        top = float(np.max(span))
+        diagonal = float(top * np.sqrt(np.sum((span / top) ** 2))) if top > 0 and np.isfinite(top) else top
+    if not np.isfinite(diagonal):
+        raise JndlabError(f"{src}: coordinates too large (up to {magnitude:.3g}): the bounding box overflows double "
+                          "precision; rescale the mesh")
+    if diagonal == 0.0:
+        raise JndlabError(f"{src}: all {used.shape[0]} vertices the faces use are at the same point "
+                          f"{lo.tolist()}: no surface to profile")
+    if not DIAGONAL_RANGE[0] <= diagonal <= DIAGONAL_RANGE[1]:
+        raise JndlabError(f"{src}: bounding-box diagonal {diagonal:.3g} model units is outside "
+                          f"[{DIAGONAL_RANGE[0]:g}, {DIAGONAL_RANGE[1]:g}], where products of coordinates stay in double "
+                          "precision; rescale the mesh")
+    if diagonal < MIN_EXTENT_TO_COORDINATE * magnitude:
+        raise JndlabError(f"{src}: the model is {diagonal:.3g} across but its coordinates reach {magnitude:.3g}: "
+                          f"double precision cannot resolve it (the extent must be at least {MIN_EXTENT_TO_COORDINATE:g} "
+                          "of the largest coordinate); translate the mesh towards the origin")
+    mesh.__dict__["_checked_diagonal"] = diagonal
+    return diagonal

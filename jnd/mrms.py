@@ -47,7 +47,7 @@ import checks
 from ._numba import numba
 from .closest import SurfaceIndex, _closest_on_triangle  # noqa: F401  (re-exported)
 from .closest import surface_index as _surface_index
-from .mesh import Mesh
+from .mesh import Mesh, check_geometry
 
 #: Default number of surface samples per mesh.
 DEFAULT_SAMPLES = 200_000
@@ -259,8 +259,6 @@ def mrms(a: Mesh, b: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0) -
     MrmsResult
     """
     n_samples = _check_samples(n_samples)
-    from .profiler import check_geometry
-
     check_geometry(a)  # coordinates whose squared distances stay in double precision
     check_geometry(b)
 
@@ -311,8 +309,6 @@ class MrmsReference:
 
     def __init__(self, reference: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0,
                  index: SurfaceIndex | None = None) -> None:
-        from .profiler import check_geometry
-
         check_geometry(reference)
         self.reference = reference
         self.n_samples = _check_samples(n_samples)
@@ -347,8 +343,6 @@ class MrmsReference:
         ``to_reference`` is :meth:`one_sided_to_reference` of this same ``other``, when already
         computed (the result is then the same, without computing that side again).
         """
-        from .profiler import check_geometry
-
         check_geometry(other)
         ab = one_sided_rms(self.samples, other)
         ba = self.one_sided_to_reference(other) if to_reference is None else to_reference

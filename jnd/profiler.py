@@ -42,7 +42,7 @@ from .display import DEFAULT_FOV_DEG, Camera, Display
 from .errors import JndlabError
 from .lighting import (DEFAULT_LIGHT_BAND, DEFAULT_N_LIGHTS, MIN_ALPHA_BAR, IndependentLights, check_light_band,
                        check_n_lights, resolve_light)
-from .mesh import Mesh, load_mesh
+from .mesh import DIAGONAL_RANGE, MIN_EXTENT_TO_COORDINATE, Mesh, check_geometry, load_mesh  # noqa: F401  (re-exported)
 from .perception import PerceptualModel
 from .search import SearchOptions
 from .topology import Topology, build_topology
@@ -58,11 +58,6 @@ BLOCK = 32
 #: A search whose working memory would exceed this is refused before anything is allocated
 #: (``--tangent-directions`` and ``--lights`` multiply it).
 MEMORY_LIMIT_BYTES = 2 * 2**30
-#: Coordinates the profile accepts: a bounding-box diagonal in [1e-100, 1e100] model units (products of
-#: coordinates stay far from double-precision overflow and underflow), at least this fraction of the
-#: largest coordinate (double precision then resolves 1/4.5e7 of the model's extent).
-DIAGONAL_RANGE = (1e-100, 1e100)
-MIN_EXTENT_TO_COORDINATE = 1e-8
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -212,39 +207,6 @@ def _as_mesh(mesh) -> Mesh:
     raise TypeError(f"mesh={type(mesh).__name__}: expected a jnd.mesh.Mesh or a path to a mesh file")
 
 
-def check_geometry(mesh: Mesh) -> float:
-    """The bounding-box diagonal of ``mesh``, or a :class:`JndlabError` naming what makes its coordinates unusable:
-    all vertices at one point, coordinates whose differences overflow, or an extent too small for
-    double precision to resolve beside the coordinates' magnitude."""
-    cached = mesh.__dict__.get("_checked_diagonal")  # meshes are immutable: checked once
-    if cached is not None:
-        return cached
-    src = mesh.source
-    used = mesh.referenced_vertices()
-    if used.size == 0:
-        raise JndlabError(f"{src}: no vertices")
-    lo, hi = mesh.bounds() if mesh.n_faces else (used.min(axis=0), used.max(axis=0))
-    magnitude = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
-    with np.errstate(over="ignore", invalid="ignore"):
-        span = hi - lo
-        top = float(np.max(span))
-        diagonal = float(top * np.sqrt(np.sum((span / top) ** 2))) if top > 0 and np.isfinite(top) else top
-    if not np.isfinite(diagonal):
-        raise JndlabError(f"{src}: coordinates too large (up to {magnitude:.3g}): the bounding box overflows double "
-                          "precision; rescale the mesh")
-    if diagonal == 0.0:
-        raise JndlabError(f"{src}: all {used.shape[0]} vertices the faces use are at the same point "
-                          f"{lo.tolist()}: no surface to profile")
-    if not DIAGONAL_RANGE[0] <= diagonal <= DIAGONAL_RANGE[1]:
-        raise JndlabError(f"{src}: bounding-box diagonal {diagonal:.3g} model units is outside "
-                          f"[{DIAGONAL_RANGE[0]:g}, {DIAGONAL_RANGE[1]:g}], where products of coordinates stay in double "
-                          "precision; rescale the mesh")
-    if diagonal < MIN_EXTENT_TO_COORDINATE * magnitude:
-        raise JndlabError(f"{src}: the model is {diagonal:.3g} across but its coordinates reach {magnitude:.3g}: "
-                          f"double precision cannot resolve it (the extent must be at least {MIN_EXTENT_TO_COORDINATE:g} "
-                          "of the largest coordinate); translate the mesh towards the origin")
-    mesh.__dict__["_checked_diagonal"] = diagonal
-    return diagonal
 
 
 def check_camera_distance(distance, diagonal: float, *, fov_deg: float = DEFAULT_FOV_DEG,
