@@ -152,8 +152,13 @@ def _written_by_this_conversion(new_json: Path, root: Path, folder: Path, stem: 
         last = history[-1]
     except (OSError, ValueError, KeyError, IndexError, TypeError):
         return False
-    original = ORIGINALS / folder.relative_to(root) / f"{stem}.json"
-    return isinstance(last, dict) and last.get("event") == "upgraded" and last.get("original_sidecar") == str(original)
+    return isinstance(last, dict) and last.get("event") == "upgraded" and \
+        last.get("original_sidecar") == str(_original(root, folder, stem).relative_to(root))
+
+
+def _original(root: Path, folder: Path, stem: str) -> Path:
+    """Where a session's original sidecar is kept: ``sourcedata/jndlab-layout-1/sub-<id>/ses-<n>/<stem>.json``."""
+    return root / ORIGINALS / folder.relative_to(root) / f"{stem}.json"
 
 
 def _protocol_texts(paths) -> dict[str, bytes]:
@@ -209,7 +214,7 @@ def new_document(old: OldSession, protocol, *, original: Path) -> dict:
 
 def prepare(root: Path, old: OldSession, protocol) -> tuple[Path, dict]:
     """Where the original sidecar goes, and the new sidecar (sealed over the TSV's complete lines and checked)."""
-    original = root / ORIGINALS / old.folder.relative_to(root) / f"{old.stem}.json"
+    original = _original(root, old.folder, old.stem)
     if original.exists() and original.read_bytes() != old.sidecar_bytes:
         raise LogError(f"{original}: already exists with other bytes than {old.folder / (old.stem + '.json')}; "
                        "nothing was converted")
