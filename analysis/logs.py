@@ -248,6 +248,8 @@ class Folder:
 
     logs: tuple[SessionLog, ...]
     skipped: tuple[tuple[Path, str], ...] = ()
+    #: The data folder they were read from (None for logs made in memory).
+    root: Path | None = None
 
     def of_task(self, task: str) -> list[SessionLog]:
         return [log for log in self.logs if log.task == task]
@@ -321,4 +323,4 @@ def read_folder(data_dir, *, skip_bad: bool = False, tasks=None) -> Folder:
         logs.append(log)
     for path, why in orphans:
         bad(path, why)
-    return Folder(tuple(logs), tuple(skipped))
+    return Folder(tuple(logs), tuple(skipped), root)

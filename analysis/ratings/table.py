@@ -110,7 +110,8 @@ def ratings_table(folder: Folder) -> pd.DataFrame:
                              zip(t["reference"], t["noise_method"], t["noise_level"], t["direction"])]
         frames.append(t)
     if not frames or not sum(len(f) for f in frames):
-        raise LogError("no validation logs (task-validation) with ratings found")
+        raise LogError((f"{folder.root}: " if folder.root is not None else "")
+                       + "no validation logs (task-validation) with ratings found")
     keep = ["participant", "session", "trial", "reference", "model", "stimulus", "noise_method", "noise_level",
             "direction", "light", "rating", *MEASURE_COLUMNS]
     out = pd.concat([f[keep] for f in frames], ignore_index=True)

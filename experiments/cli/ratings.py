@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("--plots '': must name a folder")
         _check_plots(args.plots, args.overwrite)
 
-    from analysis.logs import LogError, read_folder
+    from analysis.logs import read_folder
     from analysis.ratings import RatingOptions, analyse, fig12, fig_measures, ratings_table, read_measures_file
 
     from .fit import save_figures
@@ -157,12 +157,7 @@ def run(args: argparse.Namespace) -> int:
     folder = read_folder(args.data_dir, skip_bad=args.skip_bad, tasks=("validation",))
     for path, why in folder.skipped:
         print(f"jndlab ratings: skipped {why}", file=sys.stderr)
-    try:
-        table = ratings_table(folder)
-    except LogError as exc:
-        if str(exc).startswith("no validation logs"):  # the folder is the thing to name (the others name a log)
-            raise LogError(f"{args.data_dir}: {exc}") from None
-        raise
+    table = ratings_table(folder)
     report = analyse(table, options, measures=measures)
     written = []
     if args.plots:
