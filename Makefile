@@ -12,7 +12,8 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
-	$(PY) -m jnd.warmup  # compile the numba functions now, not on the first run (jnd/warmup.py)
+	$(PY) -m compileall -q checks jnd quest stimuli experiments analysis  # bytecode now: PYTHONDONTWRITEBYTECODE may forbid writing it later
+	$(PY) -m jnd.warmup  # compile the numba functions and the ahead-of-time kernel now, not on the first run (jnd/warmup.py)
 	touch $(STAMP)
 
 test: $(STAMP)

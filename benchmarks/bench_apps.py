@@ -87,8 +87,8 @@ def _python(code: str, *args) -> float:
 #: A whole process that imports numba and calls one of jnd's cached functions (what loading a mesh does:
 #: jnd.orientation is compiled with numba), and nothing else; it exits as the jndlab command does, with the
 #: collector frozen (experiments.cli.console).
-_NUMBA_START = ("import gc, numpy as np; from jnd.orientation import _union_with_parity; "
-                "_union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1])); gc.freeze()")
+_NUMBA_START = ("import gc, numpy as np; from jnd.union_find import union_with_parity; "
+                "union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1])); gc.freeze()")
 #: A whole process that computes both sides' exact distances with point-cloud-utils from samples and meshes
 #: saved as .npy (no numba, no mesh parsing, no sampling): the floor of an MRMS through that library.
 _PCU_SIDES = ("import sys, numpy as np, point_cloud_utils as pcu; d = np.load(sys.argv[1]); "

@@ -7,15 +7,16 @@ Rows
 - horse.ply, 64 lights, light-independent: search seconds; budget 1.2 s.
 - horse.ply, 64 lights, light-independent, whole process ``jndlab profile horse.ply --light
   independent --lights 64 -o h.npy``: peak resident memory of that process; budget 180 MiB.
-- 400 small queries (8 vertices of horse.ply, 64 lights, one parallel call each), alone and in two
+- 400 small queries (8 vertices of horse.ply, 64 lights, one kernel call each), alone and in two
   processes at once, with jndlab's OpenMP spin count and with libgomp's default (no budget: how
-  much two jndlab processes slow each other, ``jnd/_numba.py``).
+  much two jndlab processes slow each other, ``jnd/_numba.py``; with the ahead-of-time kernel,
+  ``jnd/_aot.py``, the spin count does not apply: no OpenMP thread is started).
 
 Each case runs in a fresh Python process so that its peak resident memory is its own.  The numba
 kernel is compiled (or loaded from its cache) on a few vertices before the clock starts, as it would
 be in any session that computes more than one profile; that first call is printed separately, and
 its profiler is released before the measured one is built.  Seconds are wall-clock with the
-process's CPU seconds (user + system) beside them; the load average is printed with them.
+process's CPU seconds (user + system, its forked workers' included) beside them; the load average is printed with them.
 Reference: the authors' C++ meshJND on this machine (DESIGN.md): buste 256 lights 21.5 s at the
 paper's 0.95/0.005, horse 1 fixed light 0.96 s, horse 64 lights 35.9 s.
 """
@@ -49,8 +50,9 @@ REPEATS = 3
 PEAK_BUDGET_MIB = 180
 
 CHILD = PEAK_MIB_SOURCE + r"""
-import gc, json, resource, sys, time
-W, C = time.perf_counter, time.process_time
+import gc, json, os, resource, sys, time
+W = time.perf_counter
+C = lambda: sum(os.times()[:4])  # this process's CPU seconds and its forked workers' (jnd._forked)
 t0 = W()
 from jnd.mesh import load_mesh
 from jnd.profiler import Profiler
@@ -75,7 +77,8 @@ print(json.dumps({
     "peak_mib": peak_mib(),
     "vertices": int(res.jnd.size), "median": float(np.nanmedian(res.jnd)),
     "at_bound": res.n_at_bound, "jumps": res.n_jumps,
-    "evals": float(res.evaluations.mean()), "threads": __import__("numba").get_num_threads(),
+    "evals": float(res.evaluations.mean()), "threads": __import__("jnd._forked", fromlist=["_"]).worker_count(),
+    "aot": __import__("jnd._aot", fromlist=["_"]).load() is not None, "numba": "numba" in sys.modules,
 }))
 """
 
@@ -130,8 +133,9 @@ def main() -> None:
               f"{tgt:>9s} {verdict:4s} {cpp:7.2f}  {r['median']:.4g}, {r['evals']:.2f}; "
               f"{' '.join(f'{x:.3f}' for x in r['search_runs_s'])}", flush=True)
     print(f"(search = the fastest of {REPEATS} Profiler.thresholds after the first call (CPU seconds of that run); "
-          f"set-up = load_mesh + Profiler; numba threads: "
-          f"{r['threads']}; first call (imports, cache load) {r['compile_s']:.1f} s)")
+          f"set-up = load_mesh + Profiler; workers (forked processes or numba threads): {r['threads']}; kernel: "
+          f"{'ahead-of-time (jnd._aot), numba not imported' if r['aot'] and not r['numba'] else 'numba'}; "
+          f"first call (imports, cache load) {r['compile_s']:.1f} s)")
     for label, spin in (("jndlab's", None), ("libgomp's default", "300000")):
         alone = _small_calls(MESHES / "horse.ply", spin, 1)[0]
         both = _small_calls(MESHES / "horse.ply", spin, 2)
@@ -141,12 +145,12 @@ def main() -> None:
         cmd = [str(BIN / "jndlab"), "profile", str(MESHES / "horse.ply"), "--light", "independent", "--lights", "64",
                "-o", str(Path(tmp) / "h.npy")]
         m = measure(cmd)
-    # the floor under any mesh: Python, numpy, numba and the kernel module imported (jnd/_numba.py)
-    floor = measure([sys.executable, "-c", "import jnd.kernel"])
+    # the floor under any mesh: Python, numpy and the profiler imported (the ahead-of-time kernel: no numba)
+    floor = measure([sys.executable, "-c", "import jnd.profiler"])
     print(f"{'jndlab profile horse.ply --light independent --lights 64: peak memory':72s} {m['peak_mib']:7.1f} MiB "
           f"budget <= {PEAK_BUDGET_MIB} MiB {_verdict(m['peak_mib'], PEAK_BUDGET_MIB)}  (whole process {m['wall_s']:.2f} s, "
           f"CPU {m['cpu_s']:.2f} s; meshJND 95 MiB)")
-    print(f"    of which the floor before any mesh (python -c 'import jnd.kernel': numpy, numba imported): "
+    print(f"    of which the floor before any mesh (python -c 'import jnd.profiler': numpy imported): "
           f"{floor['peak_mib']:.1f} MiB")
     print(f"(load average now {_load()})")
 

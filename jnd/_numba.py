@@ -84,7 +84,7 @@ _HIDDEN = "scipy.linalg.cython_blas"
 
 def _refresh_hiding_blas(context) -> None:
     """The target context's first whole refresh, with ``scipy.linalg.cython_blas`` hidden (see above)."""
-    del context.refresh  # later calls go to numba's own method
+    context.__dict__.pop("refresh", None)  # later calls go to numba's own method
     if _HIDDEN in sys.modules or "numba.np.arraymath" in sys.modules:
         context.refresh()
         return

@@ -86,15 +86,8 @@ import numpy as np
 from . import perception
 from ._numba import lane_take, lane_walk, numba
 
-FLAG_AT_BOUND = 1
-FLAG_JUMP = 2
-FLAG_NO_PAIRS = 4
-FLAG_MAX_EVALS = 8
-FLAG_NON_MONOTONE = 16
-FLAG_BEHIND_CAMERA = 32  # set by jnd.profiler: the vertex is behind the camera (not evaluated as visible)
-
-METHOD_BISECTION = 0
-METHOD_FIRST_CROSSING = 1
+from .flags import (FLAG_AT_BOUND, FLAG_BEHIND_CAMERA, FLAG_JUMP, FLAG_MAX_EVALS,  # noqa: F401  (re-exported)
+                    FLAG_NO_PAIRS, FLAG_NON_MONOTONE, METHOD_BISECTION, METHOD_FIRST_CROSSING)
 
 #: A step is proved invisible when its bound is below the threshold ratio by this relative margin
 #: (room for the rounding of the end-point evaluations; the bound itself is exact arithmetic).
@@ -884,39 +877,20 @@ def _query_setup(i, v, nk, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
                     view, cam, qs)
 
 
-@numba.njit(parallel=True, cache=True)
-def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
-           fixed_lights, independent, normals, t1, t2, alpha_bar, polar_fraction, azimuth,
-           view, cam, model, csf_max, th, precision, upper, method, max_evals, block, n_lanes):
-    """Threshold search for every query, in parallel over blocks of ``block`` queries (the threads balanced by
-    :func:`jnd._numba.lane_walk`, ``n_lanes`` from :func:`jnd._numba.lane_count`).
-
-    Parameters
-    ----------
-    vertices : (q,) int64            merged vertex index of each query
-    dirs : (q, K, 3) float64          unit displacement directions of each query
-    fixed_lights : (L, 3) float64     lights shared by all queries (used when ``independent`` is False)
-    normals, t1, t2 : (q, 3) float64  frame of each query's independent lights
-    alpha_bar : (q,) float64          polar-angle scale of each query's independent lights
-    cam : (4,) float64                focal_px, viewport width px, viewport height px, pixels per degree
-    model : (8,) float64              a, f0, p, k1, k2, s, b, beta
-    csf_max : float                   largest CSF value at any displayable frequency (the bound's cap)
-    method : METHOD_FIRST_CROSSING or METHOD_BISECTION
-
-    Returns
-    -------
-    d : (q,) float64, p : (q,) float64, flags : (q,) int64, evals : (q,) int64
-    """
+@numba.njit(cache=True)
+def search_lanes(lane0, lane_step, taken, out_d, out_p, out_flag, out_evals, vertices, dirs, positions, pairs, na0, nb0,
+                 sens0, vertex_ptr, vertex_pair, vertex_role, fixed_lights, independent, normals, t1, t2, alpha_bar,
+                 polar_fraction, azimuth, view, cam, model, csf_max, th, precision, upper, method, max_evals, block,
+                 n_lanes):
+    """Lanes ``lane0, lane0 + lane_step, ...`` of :func:`search`'s ``n_lanes``, one after the other: each
+    lane's blocks (:func:`jnd._numba.lane_walk`, ``taken`` (blocks,) bool shared by the lanes) into ``out_d``,
+    ``out_p``, ``out_flag``, ``out_evals``.  :func:`search` runs one lane per thread; the ahead-of-time kernel
+    (:mod:`jnd._aot`) runs them in forked processes that share ``taken`` and the outputs.  Returns 0."""
     nq = vertices.shape[0]
     nk = dirs.shape[1]
     nl, cos_az, sin_az, fixed_t = _light_setup(fixed_lights, independent, polar_fraction, azimuth)
-    out_d = np.empty(nq)
-    out_p = np.empty(nq)
-    out_flag = np.zeros(nq, dtype=np.int64)
-    out_evals = np.zeros(nq, dtype=np.int64)
     n_blocks = (nq + block - 1) // block
-    taken = np.zeros(n_blocks, dtype=np.bool_)
-    for lane in numba.prange(n_lanes):
+    for lane in range(lane0, n_lanes, lane_step):
         first, stop, step = lane_walk(lane, n_lanes, n_blocks)
         for bi in range(first, stop, step):
             if not lane_take(taken, bi):
@@ -928,6 +902,7 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
                 out_d[i] = upper
                 out_p[i] = 0.0
                 out_flag[i] = FLAG_AT_BOUND
+                out_evals[i] = 0
                 if m == 0:
                     out_flag[i] = FLAG_NO_PAIRS | FLAG_AT_BOUND
                     continue
@@ -949,6 +924,44 @@ def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex
                 out_p[i] = p
                 out_flag[i] = flag
                 out_evals[i] = ne
+    return 0
+
+
+@numba.njit(parallel=True, cache=True)
+def search(vertices, dirs, positions, pairs, na0, nb0, sens0, vertex_ptr, vertex_pair, vertex_role,
+           fixed_lights, independent, normals, t1, t2, alpha_bar, polar_fraction, azimuth,
+           view, cam, model, csf_max, th, precision, upper, method, max_evals, block, n_lanes):
+    """Threshold search for every query, in parallel over blocks of ``block`` queries (the threads balanced by
+    :func:`jnd._numba.lane_walk`, ``n_lanes`` from :func:`jnd._numba.lane_count`; one lane per thread,
+    :func:`search_lanes`).
+
+    Parameters
+    ----------
+    vertices : (q,) int64            merged vertex index of each query
+    dirs : (q, K, 3) float64          unit displacement directions of each query
+    fixed_lights : (L, 3) float64     lights shared by all queries (used when ``independent`` is False)
+    normals, t1, t2 : (q, 3) float64  frame of each query's independent lights
+    alpha_bar : (q,) float64          polar-angle scale of each query's independent lights
+    cam : (4,) float64                focal_px, viewport width px, viewport height px, pixels per degree
+    model : (8,) float64              a, f0, p, k1, k2, s, b, beta
+    csf_max : float                   largest CSF value at any displayable frequency (the bound's cap)
+    method : METHOD_FIRST_CROSSING or METHOD_BISECTION
+
+    Returns
+    -------
+    d : (q,) float64, p : (q,) float64, flags : (q,) int64, evals : (q,) int64
+    """
+    nq = vertices.shape[0]
+    out_d = np.empty(nq)
+    out_p = np.empty(nq)
+    out_flag = np.empty(nq, dtype=np.int64)
+    out_evals = np.empty(nq, dtype=np.int64)
+    taken = np.zeros((nq + block - 1) // block, dtype=np.bool_)
+    for lane in numba.prange(n_lanes):
+        search_lanes(lane, n_lanes, taken, out_d, out_p, out_flag, out_evals, vertices, dirs, positions, pairs, na0,
+                     nb0, sens0, vertex_ptr, vertex_pair, vertex_role, fixed_lights, independent, normals, t1, t2,
+                     alpha_bar, polar_fraction, azimuth, view, cam, model, csf_max, th, precision, upper, method,
+                     max_evals, block, n_lanes)
     return out_d, out_p, out_flag, out_evals
 
 

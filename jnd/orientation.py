@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._numba import numba
+from . import _aot
 from .mesh import Mesh
 from .topology import EdgeMap, edge_map, merge_vertices
 
@@ -114,59 +114,6 @@ class Orientation:
                 "(--keep-orientation keeps the file's winding)")
 
 
-@numba.njit(cache=True)
-def _find(parent, parity, x):
-    """Root of ``x`` and the parity of the path to it, compressing the path."""
-    r = x
-    p = 0
-    while parent[r] != r:
-        p ^= parity[r]
-        r = parent[r]
-    cur = x
-    pc = p
-    while parent[cur] != cur:
-        nxt = parent[cur]
-        pn = pc ^ parity[cur]
-        parent[cur] = r
-        parity[cur] = pc
-        cur = nxt
-        pc = pn
-    return r, p
-
-
-@numba.njit(cache=True)
-def _union_with_parity(n, a, b, same):
-    """Union-find over faces joined by edges ``(a[e], b[e])``; ``same[e]`` is 1 when the two faces traverse
-    their shared edge in the same direction (one of them must flip).
-
-    Returns the root of every face (its component's lowest face index), its flip parity relative to
-    the root, and for every edge whether it contradicts the parities found so far (non-orientable).
-    """
-    parent = np.arange(n)
-    parity = np.zeros(n, np.int64)
-    conflict = np.zeros(a.size, np.bool_)
-    for e in range(a.size):
-        ra, pa = _find(parent, parity, a[e])
-        rb, pb = _find(parent, parity, b[e])
-        w = same[e]
-        if ra == rb:
-            if (pa ^ pb) != w:
-                conflict[e] = True
-        elif ra < rb:
-            parent[rb] = ra
-            parity[rb] = pa ^ pb ^ w
-        else:
-            parent[ra] = rb
-            parity[ra] = pa ^ pb ^ w
-    root = np.empty(n, np.int64)
-    flip = np.empty(n, np.int64)
-    for i in range(n):
-        r, p = _find(parent, parity, i)
-        root[i] = r
-        flip[i] = p
-    return root, flip, conflict
-
-
 def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     """Which faces of ``mesh`` to flip: ``(flip (m,) bool, report)`` (see the module docstring)."""
     merge = merge_vertices(mesh)
@@ -187,7 +134,7 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     del h1
     fb = h2 // 3
     del h2
-    root, flip_raw, conflict = _union_with_parity(k, fa, fb, same)
+    root, flip_raw, conflict = _aot.function("union_with_parity")(k, fa, fb, same)
     del fb, same
     flip_raw = flip_raw.astype(bool)
 

@@ -35,8 +35,7 @@ import numpy as np
 
 import checks
 
-from . import kernel
-from ._numba import lane_count
+from . import flags as kernel_flags
 from .directions import DEFAULT_N_TANGENT, field_directions, random_directions, vertex_frames
 from .display import DEFAULT_FOV_DEG, Camera, Display
 from .errors import JndlabError
@@ -47,12 +46,18 @@ from .perception import PerceptualModel
 from .search import SearchOptions
 from .topology import Topology, build_topology
 
-_SEARCH_METHODS = {"first-crossing": kernel.METHOD_FIRST_CROSSING, "bisection": kernel.METHOD_BISECTION}
+_SEARCH_METHODS = {"first-crossing": kernel_flags.METHOD_FIRST_CROSSING, "bisection": kernel_flags.METHOD_BISECTION}
 
 #: Largest number of visibility evaluations per vertex before the search gives up (flagged).
 MAX_EVALUATIONS = 200
 #: Vertices per kernel call: progress is reported per chunk.
 CHUNK = 8192
+#: Vertices per call of the ahead-of-time kernel (:func:`search_chunk`): each call forks its workers, and
+#: while they run, a page either process writes is copied (horse.ply under a fixed light: 0.35 s in chunks
+#: of 8192, 0.27-0.30 s in one call).
+AOT_CHUNK = 1 << 17
+#: The ahead-of-time kernel forks a worker for every this many blocks at most (:func:`_search`).
+MIN_BLOCKS_PER_WORKER = 8
 #: Vertices per parallel work item inside the kernel (scratch arrays are allocated once per block).
 BLOCK = 32
 #: A search whose working memory would exceed this is refused before anything is allocated
@@ -100,23 +105,23 @@ class ProfileResult:
 
     @property
     def n_at_bound(self) -> int:
-        return self.count(kernel.FLAG_AT_BOUND)
+        return self.count(kernel_flags.FLAG_AT_BOUND)
 
     @property
     def n_jumps(self) -> int:
-        return self.count(kernel.FLAG_JUMP)
+        return self.count(kernel_flags.FLAG_JUMP)
 
     @property
     def n_max_evals(self) -> int:
-        return self.count(kernel.FLAG_MAX_EVALS)
+        return self.count(kernel_flags.FLAG_MAX_EVALS)
 
     @property
     def n_non_monotone(self) -> int:
-        return self.count(kernel.FLAG_NON_MONOTONE)
+        return self.count(kernel_flags.FLAG_NON_MONOTONE)
 
     @property
     def n_behind_camera(self) -> int:
-        return self.count(kernel.FLAG_BEHIND_CAMERA)
+        return self.count(kernel_flags.FLAG_BEHIND_CAMERA)
 
     def summary(self) -> dict:
         finite = self.jnd[np.isfinite(self.jnd)]
@@ -125,7 +130,7 @@ class ProfileResult:
             "vertices_with_jnd": int(finite.size),
             "unreferenced_vertices": int(np.sum(np.isnan(self.jnd))),
             "jnd_min": float(finite.min()) if finite.size else None,
-            "jnd_median": float(np.median(finite)) if finite.size else None,
+            "jnd_median": _median(finite) if finite.size else None,
             "jnd_max": float(finite.max()) if finite.size else None,
             "flagged_at_bound": self.n_at_bound,
             "flagged_jump": self.n_jumps,
@@ -236,12 +241,21 @@ def csf_upper_bound(model: PerceptualModel, nyquist_cpd: float) -> float:
     return float(np.max((1.0 - c.a + f[1:] / c.f0) * np.exp(-(f[:-1] ** c.p))))
 
 
-def search_memory_bytes(n_queries: int, n_directions: int, n_lights: int, max_pairs: int, n_threads: int) -> float:
-    """Working memory of one :meth:`Profiler.thresholds` call, bytes (directions of one chunk, the
-    kernel's scratch per thread, the results)."""
+def search_chunk() -> int:
+    """Vertices per kernel call of :meth:`Profiler.thresholds`: :data:`AOT_CHUNK` with the ahead-of-time kernel
+    (:mod:`jnd._aot`), else :data:`CHUNK`."""
+    from . import _aot
+
+    return AOT_CHUNK if _aot.entry("search_lanes") is not None else CHUNK
+
+
+def search_memory_bytes(n_queries: int, n_directions: int, n_lights: int, max_pairs: int, n_threads: int,
+                        chunk: int = CHUNK) -> float:
+    """Working memory of one :meth:`Profiler.thresholds` call, bytes (the query arrays and directions of one
+    ``chunk``, the kernel's scratch per thread, the results)."""
     k, l, m = float(n_directions), float(n_lights), float(max(max_pairs, 1))
-    chunk = min(float(n_queries), CHUNK)
-    directions = chunk * k * 3 * 8
+    chunk = min(float(n_queries), chunk)
+    directions = chunk * (k * 3 + 10) * 8  # and the query arrays: normal, t1, t2, alpha_bar
     scratch = m * 16 * 8 + m * l * 4 * 8 + 2 * k * m * 10 * 8 + 2 * 2 * k * m * l * 8 + l * 3 * 8
     results = float(n_queries) * 8 * 8
     return directions + n_threads * scratch + results
@@ -380,6 +394,8 @@ class Profiler:
         if not independent:
             return fixed.copy()
         normals, t1, t2, alpha = self._query_arrays(np.array([m]))
+        from . import kernel
+
         return kernel.vertex_lights(normals[0], t1[0], t2[0], alpha[0], pattern.polar_fraction, pattern.azimuth_rad)
 
     def _settings(self, **extra) -> dict:
@@ -400,10 +416,10 @@ class Profiler:
 
     def memory_bytes(self, *, n_queries: int | None = None, n_directions: int = 1, n_lights: int = 1) -> float:
         """Working memory of a :meth:`thresholds` call with these sizes (see :func:`search_memory_bytes`)."""
-        import numba
+        from ._forked import worker_count
 
         nq = self.topology.n_vertices if n_queries is None else n_queries
-        return search_memory_bytes(nq, n_directions, n_lights, self._max_pairs, numba.get_num_threads())
+        return search_memory_bytes(nq, n_directions, n_lights, self._max_pairs, worker_count(), search_chunk())
 
     # ------------------------------------------------------------------ queries
 
@@ -465,21 +481,22 @@ class Profiler:
         p = np.empty(uniq.size)
         flags = np.empty(uniq.size, dtype=np.int64)
         evals = np.empty(uniq.size, dtype=np.int64)
-        for s in range(0, uniq.size, CHUNK):
-            verts = uniq[s:s + CHUNK]
+        chunk = search_chunk()
+        for s in range(0, uniq.size, chunk):
+            verts = uniq[s:s + chunk]
             normals, t1, t2, alpha = self._query_arrays(verts)
-            res = kernel.search(
+            res = _search(
                 verts, self._directions_of(source, verts), topo.positions, topo.pairs, self._na0, self._nb0,
                 self._sens0, topo.vertex_ptr, topo.vertex_pair, topo.vertex_role, fixed, independent, normals, t1,
                 t2, alpha, pattern.polar_fraction, pattern.azimuth_rad, self._view, self._cam, self._model,
                 self._csf_max, options.visibility_threshold, options.precision, upper,
-                _SEARCH_METHODS[options.search], MAX_EVALUATIONS, BLOCK, lane_count(),
+                _SEARCH_METHODS[options.search], MAX_EVALUATIONS, BLOCK,
             )
-            d[s:s + CHUNK], p[s:s + CHUNK], flags[s:s + CHUNK], evals[s:s + CHUNK] = res
+            d[s:s + chunk], p[s:s + chunk], flags[s:s + chunk], evals[s:s + chunk] = res
             if progress is not None:
-                progress(min(s + CHUNK, uniq.size), uniq.size)
+                progress(min(s + chunk, uniq.size), uniq.size)
         behind = self.behind_camera[uniq]
-        flags[behind] |= kernel.FLAG_BEHIND_CAMERA
+        flags[behind] |= kernel_flags.FLAG_BEHIND_CAMERA
 
         if back is None and uniq.size == merged.size:  # every selected vertex computed once, in order
             out_d, out_p, out_f, out_e = d, p, flags, evals
@@ -567,6 +584,8 @@ class Profiler:
         topo = self.topology
         independent, fixed, pattern = self._lights(light, n_lights)
         normals, t1, t2, alpha = self._query_arrays(verts)
+        from . import kernel
+
         return kernel.visibility(
             verts, np.ascontiguousarray(dirs), np.ascontiguousarray(magnitudes), topo.positions, topo.pairs,
             self._na0, self._nb0, self._sens0, topo.vertex_ptr, topo.vertex_pair, topo.vertex_role, fixed,
@@ -597,6 +616,8 @@ class Profiler:
         args = (topo.positions, topo.pairs, self._na0, self._nb0, self._sens0, topo.vertex_ptr, topo.vertex_pair,
                 topo.vertex_role, self._view, self._cam, self._model)
         at = np.array([d_star])
+        from . import kernel
+
         best, best_kl = -1.0, (0, 0)
         for k in range(dirs.shape[0]):
             for li in range(lights.shape[0]):
@@ -640,6 +661,42 @@ class Profiler:
         if file_ids.size and (file_ids.min() < 0 or file_ids.max() >= n_file):
             raise ValueError(f"vertices: indices must be in [0, {n_file - 1}]")
         return self.topology.file_to_merged[file_ids]
+
+
+def _search(*args):
+    """:func:`jnd.kernel.search` of ``args`` (every argument but the lane count): the ahead-of-time kernel's lanes
+    in forked processes where it is built (:mod:`jnd._aot`, :mod:`jnd._forked`; numba is not imported), else
+    numba's parallel loop; the same results bit for bit."""
+    from . import _aot, _forked
+
+    n_workers = _forked.worker_count()
+    n_lanes = 2 * ((n_workers + 1) // 2)  # as jnd._numba.lane_count: two lanes per pair of workers
+    lanes = _aot.entry("search_lanes")
+    if lanes is not None:
+        nq, block = args[0].shape[0], args[-1]
+        n_blocks = (nq + block - 1) // block
+        # Forking a worker costs 1-4 ms and a block 0.3-1.5 ms: small calls (a simplification's, an observer's)
+        # stay in this process.
+        n_workers = max(1, min(n_workers, n_blocks // MIN_BLOCKS_PER_WORKER))
+        n_lanes = 2 * ((n_workers + 1) // 2)
+        taken = _forked.shared_empty(n_blocks, np.bool_)
+        outputs = (_forked.shared_empty(nq, np.float64), _forked.shared_empty(nq, np.float64),
+                   _forked.shared_empty(nq, np.int64), _forked.shared_empty(nq, np.int64))
+        lane_args = (taken, *outputs, *args, n_lanes)
+        if _aot.matches("search_lanes", (0, 1, *lane_args)):
+            _forked.run_lanes(lanes, n_workers, lane_args, reset=lambda: taken.fill(False))
+            return outputs
+    from . import kernel
+
+    return kernel.search(*args, n_lanes)
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of finite ``values`` (the same number: the middle one, or the mean of the middle two),
+    without its check for masked arrays, which imports ``numpy.ma`` (18 ms of a profile process)."""
+    n = values.size
+    part = np.partition(values, [(n - 1) // 2, n // 2])
+    return float(np.mean(part[(n - 1) // 2:n // 2 + 1]))
 
 
 def _unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:

@@ -12,6 +12,11 @@ function's own source file, so a function that inlines another module's, as
 
 :func:`cache_misses` counts the functions a process had to compile instead of loading:
 ``benchmarks/bench_startup.py`` checks that a fresh process after the warm-up compiles none.
+
+Then it builds the ahead-of-time module of the JND search and the orientation's union-find
+(:mod:`jnd._aot`: a profile process then imports no numba at all) and checks it against numba's
+functions on the same sphere; a build that cannot be made (no C compiler) or that differs is left out,
+and numba's functions serve as before.
 """
 
 from __future__ import annotations
@@ -20,21 +25,30 @@ import sys
 import time
 
 
-def exercise() -> None:
-    """Run every numba-compiled code path once on a small sphere."""
+def _sphere():
+    """A bumpy icosphere (642 vertices), wound inward in the file (so that orienting flips it back)."""
     import numpy as np
     import trimesh
 
     from .mesh import Mesh
     from .orientation import orient
-    from .profiler import Profiler
-    from .search import SearchOptions
 
     sphere = trimesh.creation.icosphere(subdivisions=2)
     rng = np.random.default_rng(0)
     vertices = np.asarray(sphere.vertices) * (1.0 + 0.05 * rng.standard_normal((len(sphere.vertices), 1)))
     faces = np.asarray(sphere.faces, dtype=np.int64)
-    mesh = orient(Mesh(vertices, faces[:, ::-1], "jnd.warmup sphere"))  # wound inward: flipped back
+    return orient(Mesh(vertices, faces[:, ::-1], "jnd.warmup sphere"))  # wound inward: flipped back
+
+
+def exercise() -> None:
+    """Run every numba-compiled code path once on a small sphere."""
+    import numpy as np
+
+    from .profiler import Profiler
+    from .search import SearchOptions
+
+    mesh = _sphere()
+    rng = np.random.default_rng(1)
     profiler = Profiler(mesh)
     for light in ("front", "independent"):
         for direction in ("normal", "tangent"):
@@ -88,14 +102,44 @@ def clear_cache() -> int:
     return len(files)
 
 
+def build_ahead_of_time() -> str:
+    """Build :mod:`jnd._aot`'s module and check it against numba's functions on the warm-up sphere: one line
+    saying what was done (a build that fails or differs is removed: the JIT functions then serve)."""
+    import numpy as np
+
+    from . import _aot
+    from .profiler import Profiler
+
+    start = time.perf_counter()
+    try:
+        target = _aot.build()
+    except Exception as exc:  # no C compiler, no Python headers...: the JIT serves, as before
+        return f"jnd.warmup: the ahead-of-time kernel was not built ({type(exc).__name__}: {exc}); numba's serve"
+    profiler = Profiler(_sphere())
+    _aot._LOADED["module"] = None
+    jit = [profiler.thresholds(light=light, n_lights=4) for light in ("front", "independent")]
+    _aot._LOADED.clear()
+    aot = [profiler.thresholds(light=light, n_lights=4) for light in ("front", "independent")]
+    same = all(np.array_equal(a.jnd, b.jnd) and np.array_equal(a.flags, b.flags) for a, b in zip(jit, aot))
+    if _aot.load() is None or not same:
+        target.unlink(missing_ok=True)
+        _aot._LOADED.clear()
+        return "jnd.warmup: the ahead-of-time kernel did not load or differed from numba's; removed (numba's serve)"
+    return f"jnd.warmup: ahead-of-time kernel {target.name} built and checked in {time.perf_counter() - start:.1f} s"
+
+
 def main() -> int:
+    from . import _aot
+
     start = time.perf_counter()
     cleared = clear_cache()
+    _aot._LOADED["module"] = None  # numba's functions for every path first, so that their cache is complete
     exercise()
     compiled = cache_misses()
     n = len(numba_dispatchers())
     print(f"jnd.warmup: {n} numba functions ready in {time.perf_counter() - start:.1f} s "
-          f"({sum(compiled.values())} signatures compiled now, {cleared} stale cache files deleted first)")
+          f"({sum(compiled.values())} signatures compiled now, {cleared} stale cache files deleted first)", flush=True)
+    print(build_ahead_of_time())
     return 0
 
 

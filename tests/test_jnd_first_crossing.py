@@ -276,6 +276,7 @@ def test_search_options_hold_algorithm1_defaults_once():
 
 def test_progress_is_reported_to_a_callback(mesh_path, monkeypatch):
     monkeypatch.setattr(profiler_module, "CHUNK", 1000)
+    monkeypatch.setattr(profiler_module, "AOT_CHUNK", 1000)  # the ahead-of-time kernel's chunks (jnd._aot)
     prof = Profiler(mesh_path("cow.obj"))
     calls = []
     prof.thresholds(progress=lambda done, total: calls.append((done, total)))

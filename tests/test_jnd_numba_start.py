@@ -127,8 +127,8 @@ def ramp(n):
 CACHE_CHILD = r"""
 import json, sys
 import numpy as np
-from jnd.orientation import _union_with_parity
-_union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1]))  # jnd's cached code, loaded first
+from jnd.union_find import union_with_parity
+union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1]))  # jnd's cached code, loaded first
 lazy = "numba.np.arrayobj" not in sys.modules
 sys.path.insert(0, sys.argv[1])
 import user_module

@@ -7,6 +7,7 @@ import contextlib
 import json
 import re
 import sys
+import time
 
 import checks
 from analysis.json_values import strict_json
@@ -140,16 +141,22 @@ def profiler_from_args(args, mesh):
 
 @contextlib.contextmanager
 def progress_bar(desc: str, *, unit: str = "vtx", enabled: bool = True):
-    """A ``progress(done, total)`` callback drawing a tqdm bar on stderr (after a second), closed on exit."""
-    state = {"bar": None}
+    """A ``progress(done, total)`` callback drawing a tqdm bar on stderr (after a second), closed on exit.
+
+    tqdm itself is imported only when the work has lasted a second (its import is 40-50 ms, a twentieth of a
+    short profile process)."""
+    state = {"bar": None, "start": time.monotonic()}
 
     def update(done: int, total: int) -> None:
         if not enabled:
             return
         if state["bar"] is None:
+            waited = time.monotonic() - state["start"]
+            if waited < 1.0:
+                return
             from tqdm import tqdm
 
-            state["bar"] = tqdm(total=total, desc=desc, unit=unit, delay=1.0, leave=False)
+            state["bar"] = tqdm(total=total, desc=desc, unit=unit, leave=False)
         state["bar"].update(done - state["bar"].n)
 
     try:
