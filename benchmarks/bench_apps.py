@@ -84,9 +84,9 @@ def _python(code: str, *args) -> float:
     return best
 
 
-#: A whole process that imports numba and calls one of jnd's cached functions (what loading a mesh does:
-#: jnd.orientation is compiled with numba), and nothing else; it exits as the jndlab command does, with the
-#: collector frozen (experiments.cli.console).
+#: A whole process that imports numba and calls one of jnd's cached functions (what every command that loads a
+#: mesh did before the ahead-of-time kernel, jnd/_aot.py), and nothing else; it exits as the jndlab command does,
+#: with the collector frozen (experiments.cli.console).
 _NUMBA_START = ("import gc, numpy as np; from jnd.union_find import union_with_parity; "
                 "union_with_parity(3, np.array([0, 1]), np.array([1, 2]), np.array([0, 1])); gc.freeze()")
 #: A whole process that computes both sides' exact distances with point-cloud-utils from samples and meshes
@@ -109,9 +109,11 @@ def bench_mrms_issue16(tmp: Path) -> None:
         dt = min(_jndlab("mrms", MESHES / "bimba.off", path) for _ in range(3))
         _row(f"jndlab mrms bimba.off bimba-{name}.ply (whole process, best of 3)", dt, 1.0)
     t_numpy = _python("import numpy")
+    t_mrms = _python("import jnd.mrms, jnd.mesh")
     t_numba = _python(_NUMBA_START)
-    print(f"    start-up floor, whole processes, best of 3: python + numpy {t_numpy:.2f} s; + numba and its first "
-          f"cached function (any jndlab command that loads a mesh) {t_numba:.2f} s  [load average {_load():.2f}]")
+    print(f"    start-up floor, whole processes, best of 3: python + numpy {t_numpy:.2f} s; + jnd.mrms and jnd.mesh "
+          f"imported {t_mrms:.2f} s (the ahead-of-time kernel, jnd/_aot.py: no numba); python, numpy, numba and one "
+          f"of jnd's cached numba functions (what the MRMS cost without it) {t_numba:.2f} s  [load average {_load():.2f}]")
     print("closest points, 2 x 200000 queries (both sides of one MRMS), same samples for every library:")
     for name, path in copies.items():
         other = load_mesh(path)

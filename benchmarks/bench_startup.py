@@ -3,6 +3,8 @@
 Rows
 - ``jndlab --help``: whole process, median of 5 runs; budget 0.3 s.
 - ``jndlab profile horse.ply -o h.npy`` (fixed front light): whole process, median of 3; budget 0.9 s.
+- ``jndlab profile horse.ply`` and ``jndlab mrms``: whether the process imports numba (budget 0: the
+  install's warm-up builds the ahead-of-time kernel, ``jnd/_aot.py``, which needs none).
 - First run after the install's warm-up (``make install`` runs ``python -m jnd.warmup``): numba
   signatures a fresh process has to compile for a profile (fixed and light-independent, tangent
   directions), ``noise`` and ``mrms``; budget 0 (every one is loaded from numba's cache).
@@ -45,6 +47,14 @@ for argv in runs:
         assert main(argv) == 0, argv
 from jnd.warmup import cache_misses
 print(sum(cache_misses().values()), cache_misses())
+"""
+
+NO_NUMBA = r"""
+import contextlib, io, sys
+from experiments.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    assert main(sys.argv[1:]) == 0
+print(int("numba" in sys.modules))
 """
 
 SETUP = r"""
@@ -101,6 +111,13 @@ def main() -> None:
         runs = [measure([jndlab, "profile", horse, "-o", tmp / "h.npy", "--overwrite"]) for _ in range(3)]
         _row("jndlab profile horse.ply -o h.npy, fixed light (median of 3)",
              statistics.median(r["wall_s"] for r in runs), "s", 0.9, statistics.median(r["cpu_s"] for r in runs))
+
+        for args in (["profile", horse, "-o", tmp / "n.npy", "--overwrite"],
+                     ["mrms", MESHES / "bimba.off", MESHES / "bimba.off"]):
+            out = subprocess.run([sys.executable, "-c", NO_NUMBA, *map(str, args)], capture_output=True, text=True,
+                                 check=True)
+            _row(f"numba imported by jndlab {args[0]} (0: no, the ahead-of-time kernel, jnd/_aot.py)",
+                 float(out.stdout.strip().splitlines()[-1]), "", 0)
 
         out = subprocess.run([sys.executable, "-c", FIRST_RUN, str(MESHES / "cow.obj"), str(tmp)],
                              capture_output=True, text=True, check=True)

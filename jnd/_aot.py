@@ -1,4 +1,4 @@
-"""The JND search and the orientation's union-find compiled ahead of time, so that a profile never imports numba.
+"""The JND search, the orientation's union-find and the MRMS's loops compiled ahead of time: no numba in a profile.
 
 Every process that loads a mesh and profiles it used to import numba and load its cached machine code:
 0.3-0.45 s of the 0.9-1.0 s that ``jndlab profile horse.ply -o h.npy`` takes on this project's 2-core
@@ -21,8 +21,8 @@ dtype of the same size, another number of dimensions or a non-contiguous view wo
 :func:`function` therefore checks every argument against the exported signature (dtype, dimensions,
 C order; the kind of each scalar) and calls the JIT function where one differs.
 
-**Two cores.**  Code compiled by pycc cannot release the GIL nor start threads: the search's lanes run
-in forked processes instead (:mod:`jnd._forked`).
+**Two cores.**  Code compiled by pycc cannot release the GIL nor start threads: the lanes of the search
+and of the closest-point queries run in forked processes instead (:func:`run_lanes`, :mod:`jnd._forked`).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np
 _HERE = Path(__file__).resolve().parent
 
 #: The compiled modules' sources (and this file): their bytes are part of the key.
-SOURCES = ("_aot.py", "_numba.py", "flags.py", "kernel.py", "perception.py", "union_find.py")
+SOURCES = ("_aot.py", "_numba.py", "flags.py", "kernel.py", "perception.py", "surface_kernels.py", "union_find.py")
 
 #: Exported functions: ``name -> (module, argument kinds, result)``.  A kind is ``"f8"``, ``"i8"`` or
 #: ``"b1"`` for a scalar (float, int, bool) and ``"f8:2"`` for a C-contiguous 2-d float64 array.
@@ -51,6 +51,13 @@ EXPORTS = {
         "f8:2", "f8:1", "f8:1", "f8", "f8", "f8", "f8",              # view, cam, model, csf_max, th, precision, upper
         "i8", "i8", "i8", "i8"), "i8"),                              # method, max_evals, block, n_lanes
     "union_with_parity": ("jnd.union_find", ("i8", "i8:1", "i8:1", "i8:1"), ("i8:1", "i8:1", "b1:1")),
+    "face_samples": ("jnd.surface_kernels", ("f8:2", "i8:2", "i8:1", "f8:2", "f8", "f8"), ("f8:2", "i8:1")),
+    "split_pass": ("jnd.surface_kernels", ("f8:3", "f8", "f8:3", "i8:1", "b1"), "i8"),
+    "build": ("jnd.surface_kernels", ("f8:2", "f8:2", "i8"), ("i8:1", "f8:2", "f8:2", "i8:1", "i8:1", "i8:1")),
+    "query_lanes": ("jnd.surface_kernels", (
+        "i8", "i8", "b1:1", "f8:1", "i8:1", "f8:2",                  # lanes, taken and the outputs
+        "f8:2", "i8:1", "f8:2", "f8:2", "f8:2", "i8:1", "i8:1", "i8:1",  # points, order, pieces, boxes, tree
+        "i8", "i8"), "i8"),                                          # chunk, n_lanes
 }
 
 _DTYPES = {"f8": np.dtype(np.float64), "i8": np.dtype(np.int64), "i4": np.dtype(np.int32), "i1": np.dtype(np.int8),
@@ -180,6 +187,26 @@ def function(name: str):
 
     call.__name__ = name
     return call
+
+
+def run_lanes(name: str, n_blocks: int, outputs: tuple, args: tuple, *, min_blocks_per_worker: int) -> bool:
+    """Run the exported lanes function ``name`` (``name(lane0, lane_step, taken, *outputs, *args, n_lanes)``, as
+    :func:`jnd.kernel.search_lanes`) over ``n_blocks`` blocks in forked workers (:mod:`jnd._forked`): one worker
+    per ``min_blocks_per_worker`` blocks at most (forking costs 1-4 ms), two lanes per pair of workers.
+    ``outputs`` must be shared memory (:func:`jnd._forked.shared_empty`).  Returns False, having run nothing,
+    where there is no build or an argument differs from the compiled kinds (the caller then runs numba's)."""
+    from . import _forked
+
+    compiled = entry(name)
+    if compiled is None:
+        return False
+    n_workers = max(1, min(_forked.worker_count(), n_blocks // min_blocks_per_worker))
+    taken = _forked.shared_empty(n_blocks, np.bool_)
+    lane_args = (taken, *outputs, *args, 2 * ((n_workers + 1) // 2))
+    if not _matches(EXPORTS[name][1], (0, 1, *lane_args)):
+        return False
+    _forked.run_lanes(compiled, n_workers, lane_args, reset=lambda: taken.fill(False))
+    return True
 
 
 def _numba_type(kind: str):

@@ -10,6 +10,10 @@ on the profile's path imports scipy).  Its only use is to choose, inside numba, 
 plain loop for ``np.correlate`` / ``np.convolve`` (``arraymath._HAVE_BLAS``); jndlab's compiled code
 calls neither (nor ``np.dot``, which asks for BLAS again when it is compiled, and then finds it).
 
+(Where the install built it, the ahead-of-time module of :mod:`jnd._aot` runs the profile's search, the
+orientation and the MRMS without importing numba at all; what follows is for the functions numba runs: the
+simplification, visibilities, traces, and every one of them where that build is missing.)
+
 So the target's first refresh runs with that one module hidden from the import system
 (``sys.modules[name] = None`` makes ``import name`` fail at once, without importing its parents), and
 the entry is removed straight after: ``scipy.linalg`` imports normally later in the process.  When

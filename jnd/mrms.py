@@ -44,8 +44,8 @@ import numpy as np
 
 import checks
 
-from ._numba import numba
-from .closest import SurfaceIndex, _closest_on_triangle  # noqa: F401  (re-exported)
+from . import _aot
+from .closest import SurfaceIndex
 from .closest import surface_index as _surface_index
 from .mesh import Mesh, check_geometry
 
@@ -114,34 +114,7 @@ def sample_surface(mesh: Mesh, n_samples: int, rng: np.random.Generator) -> tupl
     expected = n_samples * area / total
     base = np.floor(expected)
     count = (base + (extra < expected - base)).astype(np.int64)
-    return _face_samples(mesh.vertices, mesh.faces, count, offset, _R2_STEP[0], _R2_STEP[1])
-
-
-@numba.njit(cache=True, nogil=True)
-def _face_samples(vertices, faces, count, offset, step0, step1):
-    """``count[f]`` samples of each face ``f``: the R2 sequence from ``offset[f]``, through the ``sqrt`` map.
-
-    One pass over the samples (the numpy expression it replaces built five (N,)- and (N, 3)-arrays:
-    0.05-0.09 s for 200,000 samples of bimba.off, this 0.004 s), with the same operations in the same
-    order, so the same points bit for bit (``tests/test_apps_mrms.py``).
-    """
-    n = 0
-    for f in range(count.shape[0]):
-        n += count[f]
-    points = np.empty((n, 3))
-    face = np.empty(n, dtype=np.int64)
-    i = 0
-    for f in range(count.shape[0]):
-        c0, c1, c2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        for k in range(count[f]):
-            r1 = np.sqrt((offset[f, 0] + k * step0) % 1.0)
-            r2 = (offset[f, 1] + k * step1) % 1.0
-            w0, w1, w2 = 1.0 - r1, r1 * (1.0 - r2), r1 * r2
-            for a in range(3):
-                points[i, a] = w0 * vertices[c0, a] + w1 * vertices[c1, a] + w2 * vertices[c2, a]
-            face[i] = f
-            i += 1
-    return points, face
+    return _aot.function("face_samples")(mesh.vertices, mesh.faces, count, offset, _R2_STEP[0], _R2_STEP[1])
 
 
 # --------------------------------------------------------------------------- RMS and MRMS
@@ -265,8 +238,9 @@ def mrms(a: Mesh, b: Mesh, *, n_samples: int = DEFAULT_SAMPLES, seed: int = 0) -
     def prepare(source: Mesh, target: Mesh):
         return sample_surface(source, n_samples, np.random.default_rng(seed))[0], surface_index(target)
 
-    # The two sides' sampling and index building run side by side (numba's builders and numpy release
-    # the GIL); the queries, parallel themselves, run one after the other.
+    # The two sides' sampling and index building run side by side where numba's builders release the GIL (the
+    # ahead-of-time ones, jnd._aot, hold it: then one after the other); the queries, parallel themselves, run
+    # one after the other.
     with ThreadPoolExecutor(max_workers=1) as pool:
         future = pool.submit(prepare, b, a)
         sa, index_b = prepare(a, b)

@@ -56,7 +56,8 @@ CHUNK = 8192
 #: while they run, a page either process writes is copied (horse.ply under a fixed light: 0.35 s in chunks
 #: of 8192, 0.27-0.30 s in one call).
 AOT_CHUNK = 1 << 17
-#: The ahead-of-time kernel forks a worker for every this many blocks at most (:func:`_search`).
+#: The ahead-of-time kernel forks a worker for every this many blocks at most (:func:`jnd._aot.run_lanes`: forking
+#: costs 1-4 ms, a block 0.3-1.5 ms; small calls, a simplification's or an observer's, stay in this process).
 MIN_BLOCKS_PER_WORKER = 8
 #: Vertices per parallel work item inside the kernel (scratch arrays are allocated once per block).
 BLOCK = 32
@@ -665,30 +666,21 @@ class Profiler:
 
 def _search(*args):
     """:func:`jnd.kernel.search` of ``args`` (every argument but the lane count): the ahead-of-time kernel's lanes
-    in forked processes where it is built (:mod:`jnd._aot`, :mod:`jnd._forked`; numba is not imported), else
-    numba's parallel loop; the same results bit for bit."""
+    in forked processes where it is built (:mod:`jnd._aot`; numba is not imported), else numba's parallel
+    loop; the same results bit for bit."""
     from . import _aot, _forked
 
-    n_workers = _forked.worker_count()
-    n_lanes = 2 * ((n_workers + 1) // 2)  # as jnd._numba.lane_count: two lanes per pair of workers
-    lanes = _aot.entry("search_lanes")
-    if lanes is not None:
-        nq, block = args[0].shape[0], args[-1]
-        n_blocks = (nq + block - 1) // block
-        # Forking a worker costs 1-4 ms and a block 0.3-1.5 ms: small calls (a simplification's, an observer's)
-        # stay in this process.
-        n_workers = max(1, min(n_workers, n_blocks // MIN_BLOCKS_PER_WORKER))
-        n_lanes = 2 * ((n_workers + 1) // 2)
-        taken = _forked.shared_empty(n_blocks, np.bool_)
+    nq, block = args[0].shape[0], args[-1]
+    if _aot.entry("search_lanes") is not None:
         outputs = (_forked.shared_empty(nq, np.float64), _forked.shared_empty(nq, np.float64),
                    _forked.shared_empty(nq, np.int64), _forked.shared_empty(nq, np.int64))
-        lane_args = (taken, *outputs, *args, n_lanes)
-        if _aot.matches("search_lanes", (0, 1, *lane_args)):
-            _forked.run_lanes(lanes, n_workers, lane_args, reset=lambda: taken.fill(False))
+        if _aot.run_lanes("search_lanes", (nq + block - 1) // block, outputs, args,
+                          min_blocks_per_worker=MIN_BLOCKS_PER_WORKER):
             return outputs
     from . import kernel
 
-    return kernel.search(*args, n_lanes)
+    n_workers = _forked.worker_count()
+    return kernel.search(*args, 2 * ((n_workers + 1) // 2))  # two lanes per pair of threads (jnd._numba.lane_count)
 
 
 def _median(values: np.ndarray) -> float:

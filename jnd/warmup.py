@@ -13,9 +13,9 @@ function's own source file, so a function that inlines another module's, as
 :func:`cache_misses` counts the functions a process had to compile instead of loading:
 ``benchmarks/bench_startup.py`` checks that a fresh process after the warm-up compiles none.
 
-Then it builds the ahead-of-time module of the JND search and the orientation's union-find
-(:mod:`jnd._aot`: a profile process then imports no numba at all) and checks it against numba's
-functions on the same sphere; a build that cannot be made (no C compiler) or that differs is left out,
+Then it builds the ahead-of-time module of the JND search, the orientation's union-find and the MRMS's
+loops (:mod:`jnd._aot`: a profile or MRMS process then imports no numba at all) and checks it against
+numba's functions on the same sphere; a build that cannot be made (no C compiler) or that differs is left out,
 and numba's functions serve as before.
 """
 
@@ -115,12 +115,22 @@ def build_ahead_of_time() -> str:
         target = _aot.build()
     except Exception as exc:  # no C compiler, no Python headers...: the JIT serves, as before
         return f"jnd.warmup: the ahead-of-time kernel was not built ({type(exc).__name__}: {exc}); numba's serve"
-    profiler = Profiler(_sphere())
+    from .mrms import mrms
+
+    sphere = _sphere()
+    noisy = sphere.with_vertices(sphere.vertices + 1e-2 * np.random.default_rng(2).standard_normal(sphere.vertices.shape))
+    profiler = Profiler(sphere)
+
+    def compute():
+        return ([(r.jnd, r.flags) for r in (profiler.thresholds(light=light, n_lights=4)
+                                            for light in ("front", "independent"))],
+                mrms(sphere, noisy, n_samples=5000).mrms)
+
     _aot._LOADED["module"] = None
-    jit = [profiler.thresholds(light=light, n_lights=4) for light in ("front", "independent")]
+    jit = compute()
     _aot._LOADED.clear()
-    aot = [profiler.thresholds(light=light, n_lights=4) for light in ("front", "independent")]
-    same = all(np.array_equal(a.jnd, b.jnd) and np.array_equal(a.flags, b.flags) for a, b in zip(jit, aot))
+    aot = compute()
+    same = aot[1] == jit[1] and all(np.array_equal(a, b) for x, y in zip(jit[0], aot[0]) for a, b in zip(x, y))
     if _aot.load() is None or not same:
         target.unlink(missing_ok=True)
         _aot._LOADED.clear()

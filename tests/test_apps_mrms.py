@@ -9,12 +9,12 @@ import pytest
 from jnd.mesh import Mesh, load_mesh
 from jnd.mrms import (
     MrmsReference,
-    _closest_on_triangle,
     face_areas,
     mrms,
     sample_surface,
     surface_index,
 )
+from jnd.surface_kernels import closest_on_triangle as _closest_on_triangle
 
 
 def grid(n: int = 20, size: float = 1.0) -> Mesh:

@@ -70,6 +70,26 @@ def test_the_forked_lanes_equal_one_process_bit_for_bit(built, mesh_path, monkey
         assert np.array_equal(a, b, equal_nan=True)
 
 
+def test_the_ahead_of_time_closest_points_equal_numbas_bit_for_bit(built, mesh_path, monkeypatch):
+    from jnd.mesh import load_mesh
+    from jnd.mrms import mrms, sample_surface, surface_index
+
+    cow = load_mesh(mesh_path("cow.obj"))
+    rng = np.random.default_rng(7)
+    far = cow.with_vertices(cow.vertices + 0.02 * rng.standard_normal(cow.vertices.shape))  # spikes: long faces
+
+    def compute():
+        points, faces = sample_surface(far, 30_000, np.random.default_rng(1))
+        return (points, faces, *surface_index(cow).closest_points(points), mrms(cow, far, n_samples=20_000).mrms)
+
+    aot = compute()
+    _jit_only(monkeypatch)
+    jit = compute()
+    for a, b in zip(aot, jit):
+        assert np.array_equal(a, b)
+    assert aot[-1] > 1e-3  # a real distance (2 % of a unit noise on a model of about unit size)
+
+
 PROFILE_CHILD = r"""
 import json, sys, time
 start = time.perf_counter()
@@ -87,6 +107,23 @@ def test_a_profile_process_imports_no_numba(built, mesh_path, tmp_path):
     assert out == {"status": 0, "numba": False, "llvmlite": False}
     jnd = np.load(tmp_path / "h.npy")
     assert jnd.shape == (48485,) and np.all(np.isfinite(jnd))  # horse.ply's vertices (its file header)
+
+
+MRMS_CHILD = r"""
+import json, sys
+from experiments.cli import main
+status = main(["mrms", sys.argv[1], sys.argv[2], "--json"])
+print(json.dumps({"status": status, "numba": "numba" in sys.modules}))
+"""
+
+
+def test_an_mrms_process_imports_no_numba(built, mesh_path):
+    res = subprocess.run([sys.executable, "-c", MRMS_CHILD, str(mesh_path("bimba.off")), str(mesh_path("bimba.off"))],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = res.stdout.strip().splitlines()
+    assert json.loads(lines[-1]) == {"status": 0, "numba": False}
+    assert json.loads("\n".join(lines[:-1]))["mrms"] < 1e-12  # a mesh against itself
 
 
 def test_arguments_it_was_not_compiled_for_go_to_numba(built):

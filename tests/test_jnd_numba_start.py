@@ -1,6 +1,7 @@
 """jnd/_numba.py loads cached functions without starting numba's whole CPU target (0.35-0.5 s of every
 process), starts that target, when a compilation needs it, without importing scipy.linalg (0.25 s and
-13 MiB), and leaves scipy.linalg and numba's BLAS functions working."""
+13 MiB), and leaves scipy.linalg and numba's BLAS functions working.  (The profile processes here run
+numba's functions: JNDLAB_AOT=0 turns the ahead-of-time kernel of jnd._aot off, which imports no numba.)"""
 
 from __future__ import annotations
 
@@ -46,7 +47,11 @@ print(json.dumps(out))
 
 
 def _child(mesh, start):
-    res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), start], capture_output=True, text=True, timeout=300)
+    import os
+
+    # numba's functions, not the ahead-of-time kernel (jnd._aot), which would not import numba at all
+    res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), start], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "JNDLAB_AOT": "0"})
     assert res.returncode == 0, res.stderr[-2000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -95,6 +100,7 @@ def _spin_child(mesh, **env):
     import os
 
     base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    base["JNDLAB_AOT"] = "0"  # numba's parallel kernel (the ahead-of-time one, jnd._aot, starts no OpenMP)
     res = subprocess.run([sys.executable, "-c", SPIN_CHILD, str(mesh)], capture_output=True, text=True, timeout=300,
                          env={**base, **env})
     assert res.returncode == 0, res.stderr[-2000:]
