@@ -11,10 +11,12 @@ milliseconds and imports nothing but numpy.  The arithmetic is the JIT's, so the
 bit for bit (``tests/test_jnd_aot.py`` compares them on real meshes, every light mode and search).
 
 **Which build.**  The module's name carries a key (:func:`key`): a hash of the compiled modules' source
-files, of numba's and llvmlite's versions, of Python's version and of this CPU's model and feature flags.
-Edit a kernel, upgrade numba or move the installation to another CPU and the key changes: no module of
-that name exists, and :func:`function` returns the JIT function instead (numba as before) until the next
-``python -m jnd.warmup``.  ``JNDLAB_AOT=0`` in the environment does the same on purpose.
+files, of numba's, llvmlite's and numpy's versions and of numba's code-generation settings, then a hash of
+this CPU's model and feature flags and of Python's version (:func:`machine_key`).  Edit a kernel, upgrade
+numba or move the installation to another CPU and the key changes: no module of that name exists, and
+:func:`function` returns the JIT function instead (numba as before) until the next ``python -m
+jnd.warmup``, which builds one, checks it against numba's functions in another process and only then
+installs it.  ``JNDLAB_AOT=0`` in the environment turns it off on purpose.
 
 **Calling it safely.**  pycc's wrappers check only an array argument's item size; an array of another
 dtype of the same size, another number of dimensions or a non-contiguous view would be misread.
@@ -86,29 +88,48 @@ def _package_version_file(name: str) -> bytes:
         return b""
 
 
-def key() -> str:
-    """16 hex digits naming the build for these sources, numba, llvmlite, Python and CPU (see above)."""
+#: numba's settings that change the code it generates (their values at build time are part of the key).
+CODEGEN_SETTINGS = ("NUMBA_OPT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_LOOP_VECTORIZE", "NUMBA_SLP_VECTORIZE",
+                    "NUMBA_BOUNDSCHECK", "NUMBA_FASTMATH")
+
+
+def _digest(parts) -> str:
     import hashlib
 
     h = hashlib.sha256()
-    for name in SOURCES:
-        h.update((_HERE / name).read_bytes())
-    for part in (_package_version_file("numba"), _package_version_file("llvmlite"), sys.version.encode(),
-                 os.uname().machine.encode(), _cpu_identity()):
+    for part in parts:
         h.update(len(part).to_bytes(8, "little"))
         h.update(part)
-    return h.hexdigest()[:16]
+    return h.hexdigest()[:12]
+
+
+def machine_key() -> str:
+    """12 hex digits for this CPU (model and feature flags), machine type and Python version."""
+    return _digest((_cpu_identity(), os.uname().machine.encode(), sys.version.encode()))
+
+
+def key() -> str:
+    """The build's name: a hash of the compiled modules' sources, numba's, llvmlite's and numpy's versions and
+    numba's code-generation settings, then :func:`machine_key` (see the module docstring)."""
+    parts = [(_HERE / name).read_bytes() for name in SOURCES]
+    parts += [_package_version_file("numba"), _package_version_file("llvmlite"), np.__version__.encode()]
+    parts += [f"{name}={os.environ.get(name, '')}".encode() for name in CODEGEN_SETTINGS]
+    return f"{_digest(parts)}_{machine_key()}"
 
 
 def module_name() -> str:
     return f"_jnd_aot_{key()}"
 
 
-def path() -> Path:
-    """Where the build for this :func:`key` is (or would be): ``jnd/__pycache__/``, beside numba's cache."""
+def _suffix() -> str:
     import sysconfig
 
-    return _HERE / "__pycache__" / (module_name() + sysconfig.get_config_var("EXT_SUFFIX"))
+    return sysconfig.get_config_var("EXT_SUFFIX")
+
+
+def path() -> Path:
+    """Where the build for this :func:`key` is (or would be): ``jnd/__pycache__/``, beside numba's cache."""
+    return _HERE / "__pycache__" / (module_name() + _suffix())
 
 
 _LOADED: dict[str, object] = {}
@@ -116,13 +137,14 @@ _LOADED: dict[str, object] = {}
 
 def load():
     """The compiled module for this :func:`key`, or None (not built, disabled by ``JNDLAB_AOT=0``, or not
-    loadable: then the JIT functions serve)."""
+    loadable: then the JIT functions serve).  ``JNDLAB_AOT_FILE`` names another file to load (the warm-up's
+    check of a build before it is installed)."""
     if "module" in _LOADED:
         return _LOADED["module"]
     module = None
     if os.environ.get("JNDLAB_AOT", "1") != "0" and sys.platform.startswith("linux"):
         try:
-            file = path()
+            file = Path(os.environ.get("JNDLAB_AOT_FILE") or path())
             if file.is_file():
                 from importlib.machinery import ExtensionFileLoader
                 from importlib.util import module_from_spec, spec_from_file_location
@@ -229,17 +251,14 @@ def signature(name: str):
     return ret(*(_numba_type(k) for k in kinds))
 
 
-def build() -> Path:
-    """Compile :data:`EXPORTS` with ``numba.pycc`` into :func:`path` (replacing it atomically) and delete
-    builds of other keys in that folder.  Takes 20-40 s (numba's own compile)."""
-    import tempfile
+def compile_into(folder: Path) -> Path:
+    """Compile :data:`EXPORTS` with ``numba.pycc`` into ``folder`` as the module for this :func:`key`; returns
+    the file (not installed: :func:`install`).  Takes 20-40 s (numba's own compile)."""
     import warnings
 
     from ._numba import numba  # noqa: F401  (jnd's numba set-up first)
     from numba.core.registry import cpu_target
 
-    target = path()
-    target.parent.mkdir(exist_ok=True)
     # A whole target refresh now, so that pycc's copies of the target context start from a refreshed one
     # (jnd._numba hooks the first refresh of numba's own context).
     cpu_target.target_context.refresh()
@@ -247,17 +266,34 @@ def build() -> Path:
         warnings.simplefilter("ignore")  # numba.pycc: "pending deprecation"
         from numba.pycc import CC
 
-        with tempfile.TemporaryDirectory(dir=target.parent, prefix=".aot-") as tmp:
-            cc = CC(module_name())
-            cc.output_dir = tmp
-            cc.target_cpu = "host"
-            cc.verbose = False
-            for name, (module, _, _) in EXPORTS.items():
-                cc.export(name, signature(name))(getattr(importlib.import_module(module), name).py_func)
-            cc.compile()
-            os.replace(Path(tmp) / target.name, target)
-    for old in target.parent.glob("_jnd_aot_*"):
+        cc = CC(module_name())
+        cc.output_dir = str(folder)
+        cc.target_cpu = "host"
+        cc.verbose = False
+        for name, (module, _, _) in EXPORTS.items():
+            cc.export(name, signature(name))(getattr(importlib.import_module(module), name).py_func)
+        cc.compile()
+    return Path(folder) / (module_name() + _suffix())
+
+
+def install(built: Path) -> Path:
+    """Move a :func:`compile_into` result to :func:`path` (atomically) and delete this machine's older builds
+    (other sources or versions, this CPU and Python); builds for other CPUs or Pythons sharing the folder stay."""
+    target = path()
+    target.parent.mkdir(exist_ok=True)
+    os.replace(built, target)
+    for old in target.parent.glob(f"_jnd_aot_*_{machine_key()}{_suffix()}"):
         if old != target and old.is_file():
             old.unlink(missing_ok=True)
     _LOADED.clear()
     return target
+
+
+def build() -> Path:
+    """:func:`compile_into` a scratch folder beside :func:`path`, then :func:`install` (unchecked: ``python -m
+    jnd.warmup`` checks a build against numba's functions before it installs it)."""
+    import tempfile
+
+    path().parent.mkdir(exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=path().parent, prefix=".aot-") as tmp:
+        return install(compile_into(Path(tmp)))

@@ -173,7 +173,7 @@ def _query(*args):
         outputs = (_forked.shared_empty(n, np.float64), _forked.shared_empty(n, np.int64), closest)
         if _aot.run_lanes("query_lanes", (n + chunk - 1) // chunk, outputs, args,
                           min_blocks_per_worker=MIN_CHUNKS_PER_WORKER):
-            return outputs
+            return outputs[0], outputs[1], closest.copy()  # returned to the caller: not shared with later forks
     from .surface_kernels import query
 
     n_workers = _forked.worker_count()

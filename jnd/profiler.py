@@ -52,10 +52,13 @@ _SEARCH_METHODS = {"first-crossing": kernel_flags.METHOD_FIRST_CROSSING, "bisect
 MAX_EVALUATIONS = 200
 #: Vertices per kernel call: progress is reported per chunk.
 CHUNK = 8192
-#: Vertices per call of the ahead-of-time kernel (:func:`search_chunk`): each call forks its workers, and
+#: Most vertices per call of the ahead-of-time kernel (:func:`search_chunk`): each call forks its workers, and
 #: while they run, a page either process writes is copied (horse.ply under a fixed light: 0.35 s in chunks
 #: of 8192, 0.27-0.30 s in one call).
 AOT_CHUNK = 1 << 17
+#: Vertices x lights x directions per call of the ahead-of-time kernel: about 0.5-1 s of its search on 2 cores,
+#: so that progress is reported and Ctrl-C taken at least that often (its workers hold the GIL).
+AOT_WORK = 1 << 21
 #: The ahead-of-time kernel forks a worker for every this many blocks at most (:func:`jnd._aot.run_lanes`: forking
 #: costs 1-4 ms, a block 0.3-1.5 ms; small calls, a simplification's or an observer's, stay in this process).
 MIN_BLOCKS_PER_WORKER = 8
@@ -242,12 +245,15 @@ def csf_upper_bound(model: PerceptualModel, nyquist_cpd: float) -> float:
     return float(np.max((1.0 - c.a + f[1:] / c.f0) * np.exp(-(f[:-1] ** c.p))))
 
 
-def search_chunk() -> int:
-    """Vertices per kernel call of :meth:`Profiler.thresholds`: :data:`AOT_CHUNK` with the ahead-of-time kernel
-    (:mod:`jnd._aot`), else :data:`CHUNK`."""
+def search_chunk(n_lights: int = 1, n_directions: int = 1) -> int:
+    """Vertices per kernel call of :meth:`Profiler.thresholds`: with the ahead-of-time kernel (:mod:`jnd._aot`)
+    :data:`AOT_WORK` over the lights and directions, between :data:`CHUNK` and :data:`AOT_CHUNK`; else
+    :data:`CHUNK`."""
     from . import _aot
 
-    return AOT_CHUNK if _aot.entry("search_lanes") is not None else CHUNK
+    if _aot.entry("search_lanes") is None:
+        return CHUNK
+    return int(min(max(AOT_WORK // max(int(n_lights) * int(n_directions), 1), CHUNK), AOT_CHUNK))
 
 
 def search_memory_bytes(n_queries: int, n_directions: int, n_lights: int, max_pairs: int, n_threads: int,
@@ -420,7 +426,8 @@ class Profiler:
         from ._forked import worker_count
 
         nq = self.topology.n_vertices if n_queries is None else n_queries
-        return search_memory_bytes(nq, n_directions, n_lights, self._max_pairs, worker_count(), search_chunk())
+        return search_memory_bytes(nq, n_directions, n_lights, self._max_pairs, worker_count(),
+                                   search_chunk(n_lights, n_directions))
 
     # ------------------------------------------------------------------ queries
 
@@ -482,7 +489,7 @@ class Profiler:
         p = np.empty(uniq.size)
         flags = np.empty(uniq.size, dtype=np.int64)
         evals = np.empty(uniq.size, dtype=np.int64)
-        chunk = search_chunk()
+        chunk = search_chunk(n_l, n_dirs)
         for s in range(0, uniq.size, chunk):
             verts = uniq[s:s + chunk]
             normals, t1, t2, alpha = self._query_arrays(verts)

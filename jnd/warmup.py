@@ -14,9 +14,9 @@ function's own source file, so a function that inlines another module's, as
 ``benchmarks/bench_startup.py`` checks that a fresh process after the warm-up compiles none.
 
 Then it builds the ahead-of-time module of the JND search, the orientation's union-find and the MRMS's
-loops (:mod:`jnd._aot`: a profile or MRMS process then imports no numba at all) and checks it against
-numba's functions on the same sphere; a build that cannot be made (no C compiler) or that differs is left out,
-and numba's functions serve as before.
+loops (:mod:`jnd._aot`: a profile or MRMS process then imports no numba at all), checks it in another
+process against numba's functions on the same sphere (:func:`aot_digest`), and installs it only then; a
+build that cannot be made (no C compiler) or that differs is left out, and numba's functions serve as before.
 """
 
 from __future__ import annotations
@@ -102,45 +102,79 @@ def clear_cache() -> int:
     return len(files)
 
 
-def build_ahead_of_time() -> str:
-    """Build :mod:`jnd._aot`'s module and check it against numba's functions on the warm-up sphere: one line
-    saying what was done (a build that fails or differs is removed: the JIT functions then serve)."""
+def aot_digest() -> dict:
+    """What the ahead-of-time module and numba's functions must agree on, on the warm-up sphere: a hash of the
+    orientation, the profiles (fixed and light-independent, tangent directions, bisection) and an MRMS with
+    its closest points; and whether numba was imported (it must not be, where the module serves)."""
+    import hashlib
+
     import numpy as np
 
     from . import _aot
+    from .mrms import mrms, sample_surface, surface_index
     from .profiler import Profiler
-
-    start = time.perf_counter()
-    try:
-        target = _aot.build()
-    except Exception as exc:  # no C compiler, no Python headers...: the JIT serves, as before
-        return f"jnd.warmup: the ahead-of-time kernel was not built ({type(exc).__name__}: {exc}); numba's serve"
-    from .mrms import mrms
+    from .search import SearchOptions
 
     sphere = _sphere()
     noisy = sphere.with_vertices(sphere.vertices + 1e-2 * np.random.default_rng(2).standard_normal(sphere.vertices.shape))
     profiler = Profiler(sphere)
+    h = hashlib.sha256(sphere.faces.tobytes())
+    for query in (dict(light="front"), dict(light="independent", n_lights=4), dict(direction="tangent", n_tangent=2),
+                  dict(light="top-left", options=SearchOptions(search="bisection"))):
+        result = profiler.thresholds(**query)
+        h.update(result.jnd.tobytes() + result.flags.tobytes() + result.evaluations.tobytes())
+    points = sample_surface(noisy, 3000, np.random.default_rng(3))[0]
+    for array in surface_index(sphere).closest_points(points):
+        h.update(np.ascontiguousarray(array).tobytes())
+    h.update(np.float64(mrms(sphere, noisy, n_samples=3000).mrms).tobytes())
+    return {"digest": h.hexdigest(), "numba": "numba" in sys.modules, "aot": _aot.load() is not None}
 
-    def compute():
-        return ([(r.jnd, r.flags) for r in (profiler.thresholds(light=light, n_lights=4)
-                                            for light in ("front", "independent"))],
-                mrms(sphere, noisy, n_samples=5000).mrms)
 
-    _aot._LOADED["module"] = None
-    jit = compute()
-    _aot._LOADED.clear()
-    aot = compute()
-    same = aot[1] == jit[1] and all(np.array_equal(a, b) for x, y in zip(jit[0], aot[0]) for a, b in zip(x, y))
-    if _aot.load() is None or not same:
-        target.unlink(missing_ok=True)
-        _aot._LOADED.clear()
-        return "jnd.warmup: the ahead-of-time kernel did not load or differed from numba's; removed (numba's serve)"
-    return f"jnd.warmup: ahead-of-time kernel {target.name} built and checked in {time.perf_counter() - start:.1f} s"
+def build_ahead_of_time() -> str:
+    """Build :mod:`jnd._aot`'s module, check it in another process against numba's functions here (the same
+    digest, :func:`aot_digest`, and no numba imported there), and install it only then: one line saying what
+    was done (a build that cannot be made or that differs is left out, and numba's functions serve)."""
+    import json
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from . import _aot
+
+    start = time.perf_counter()
+    folder = _aot.path().parent
+    folder.mkdir(exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".aot-") as tmp:
+        try:
+            built = _aot.compile_into(Path(tmp))
+        except Exception as exc:  # no C compiler, no Python headers...: the JIT serves, as before
+            return f"jnd.warmup: the ahead-of-time kernel was not built ({type(exc).__name__}: {exc}); numba's serve"
+        env = {**os.environ, "JNDLAB_AOT_FILE": str(built)}
+        env.pop("JNDLAB_AOT", None)
+        child = subprocess.run([sys.executable, "-m", "jnd.warmup", "--aot-digest"], capture_output=True, text=True,
+                               env=env)
+        _aot._LOADED["module"] = None
+        jit = aot_digest()["digest"]
+        try:
+            got = json.loads(child.stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            got = None
+        if child.returncode != 0 or got is None or not got["aot"] or got["numba"] or got["digest"] != jit:
+            detail = (child.stderr.strip().splitlines() or ["no output"])[-1] if got is None else json.dumps(got)
+            return f"jnd.warmup: the ahead-of-time kernel differed from numba's or failed ({detail}); not installed"
+        target = _aot.install(built)
+    return f"jnd.warmup: ahead-of-time kernel {target.name} built, checked and installed in {time.perf_counter() - start:.1f} s"
 
 
 def main() -> int:
     from . import _aot
 
+    if sys.argv[1:] == ["--aot-digest"]:  # the check of a build, in its own process (build_ahead_of_time)
+        import json
+
+        print(json.dumps(aot_digest()))
+        return 0
     start = time.perf_counter()
     cleared = clear_cache()
     _aot._LOADED["module"] = None  # numba's functions for every path first, so that their cache is complete

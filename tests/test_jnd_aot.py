@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,8 +153,32 @@ def test_the_key_changes_with_a_source_byte(tmp_path, monkeypatch):
     before = _aot.key()
     kernel = tmp_path / "kernel.py"
     kernel.write_bytes(kernel.read_bytes() + b"\n")
-    assert _aot.key() != before
-    assert len(before) == 16 and int(before, 16) >= 0
+    changed = _aot.key()
+    sources, machine = before.split("_")
+    assert changed != before and changed.endswith("_" + machine)  # the sources' part changed, the machine's not
+    assert len(sources) == len(machine) == 12 and machine == _aot.machine_key()
+    monkeypatch.setenv("NUMBA_OPT", "0")  # a code-generation setting
+    assert _aot.key() not in (before, changed)
+
+
+def test_installing_a_build_removes_this_machines_older_ones_only(tmp_path, monkeypatch):
+    monkeypatch.setattr(_aot, "_HERE", tmp_path)
+    for name in _aot.SOURCES:
+        (tmp_path / name).write_bytes((Path(_aot.__file__).parent / name).read_bytes())
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    suffix = _aot._suffix()
+    older = cache / f"_jnd_aot_000000000000_{_aot.machine_key()}{suffix}"        # this machine, other sources
+    other_cpu = cache / f"_jnd_aot_000000000000_ffffffffffff{suffix}"          # another CPU sharing the folder
+    other_python = cache / f"_jnd_aot_000000000000_{_aot.machine_key()}.cpython-312-x86_64-linux-gnu.so"
+    for f in (older, other_cpu, other_python):
+        f.write_bytes(b"x")
+    built = tmp_path / "new.so"
+    built.write_bytes(b"y")
+    monkeypatch.setattr(_aot, "_LOADED", {})
+    target = _aot.install(built)
+    assert target == _aot.path() and target.read_bytes() == b"y" and not built.exists()
+    assert not older.exists() and other_cpu.exists() and other_python.exists()
 
 
 def test_jndlab_aot_0_turns_it_off(monkeypatch):
@@ -222,3 +247,96 @@ def test_worker_count_follows_numba_or_the_environment(monkeypatch):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "NUMBA_NUM_THREADS": "3"})
     assert res.stdout.split() == ["3", "False"], res.stderr[-2000:]
+
+
+def test_a_worker_that_cannot_be_forked_has_its_lanes_run_here(monkeypatch):
+    def no_fork():
+        raise BlockingIOError(11, "Resource temporarily unavailable")  # a process limit (EAGAIN)
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    out = _forked.shared_empty(100, np.int64)
+    _forked.run_lanes(_fill, 3, (out, -1))
+    assert out.tolist() == [i * i for i in range(100)]
+
+
+def test_workers_reaped_by_someone_else_still_count():
+    # SIGCHLD ignored: the kernel reaps the workers itself and waitpid fails (ECHILD); their flags say they finished
+    code = ("import signal, numpy as np; signal.signal(signal.SIGCHLD, signal.SIG_IGN)\n"
+            "from jnd import _forked\n"
+            "calls = []\n"
+            "def fill(w, n, out):\n"
+            "    for i in range(w, out.size, n): out[i] = i * i\n"
+            "out = _forked.shared_empty(1000, np.int64)\n"
+            "_forked.run_lanes(fill, 2, (out,), reset=lambda: calls.append(1))\n"
+            "print(int((out == np.arange(1000) ** 2).all()), len(calls))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.stdout.split() == ["1", "0"], res.stderr[-2000:]  # all items, and no recomputation
+
+
+SIGNAL_CHILD = r"""
+import os, signal, sys, numpy as np
+from jnd import _forked
+if sys.argv[1] == "ignore":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+resets = []
+def lanes(w, n, out):
+    if w == 1:
+        os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C reaching the worker
+    for i in range(w, out.size, n):
+        out[i] = i + 1
+out = _forked.shared_empty(100, np.int64)
+try:
+    _forked.run_lanes(lanes, 2, (out,), reset=lambda: resets.append(1))
+except KeyboardInterrupt:
+    print("interrupted")
+print(int((out == np.arange(1, 101)).all()), len(resets))
+"""
+
+
+@pytest.mark.parametrize("parent,expected", [("ignore", ["1", "0"]), ("default", ["1", "1"])])
+def test_a_worker_follows_its_parents_ctrl_c(parent, expected):
+    # ignored by the parent: the worker carries on; Python's handler: the worker dies at once, and the parent
+    # (which did not get the signal itself) computes everything again
+    res = subprocess.run([sys.executable, "-c", SIGNAL_CHILD, parent], capture_output=True, text=True, timeout=120)
+    assert res.stdout.split() == expected, res.stderr[-2000:]
+
+
+ORPHAN_CHILD = r"""
+import os, sys, time, numpy as np
+from jnd import _forked
+pids = _forked.shared_empty(2, np.int64)
+def lanes(w, n, pids):
+    if w == 1:
+        pids[1] = os.getpid()
+        time.sleep(60)
+    else:
+        while pids[1] == 0:
+            time.sleep(0.01)
+        print(int(pids[1]), flush=True)
+        time.sleep(60)
+_forked.run_lanes(lanes, 2, (pids,))
+"""
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie waiting for whoever adopted it to reap it."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+def test_a_worker_dies_with_its_parent():
+    with subprocess.Popen([sys.executable, "-c", ORPHAN_CHILD], stdout=subprocess.PIPE, text=True) as proc:
+        try:
+            worker = int(proc.stdout.readline())
+            assert _running(worker)
+            proc.kill()  # SIGKILL: no handler, no finally in the parent
+            proc.wait(timeout=30)
+            deadline = time.monotonic() + 10
+            while _running(worker) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert not _running(worker)
+        finally:
+            proc.kill()
