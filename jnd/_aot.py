@@ -6,7 +6,7 @@ machine (numba's import 0.20-0.30 s, starting its runtime 0.03 s, ``numpy.ma`` i
 argument typing 0.02 s, each cached function's loading 0.02-0.05 s; measured phase by phase).  Here
 ``numba.pycc`` compiles the same functions (their Python source, with the same numba, at the same
 optimisation level, for this CPU) into one ordinary C extension module at install time (``make
-install`` runs ``python -m jnd.warmup``, which calls :func:`build`); loading it takes a few
+install`` runs ``python -m jnd.warmup``: :func:`compile_into`, a check, :func:`install`); loading it takes a few
 milliseconds and imports nothing but numpy.  The arithmetic is the JIT's, so the results are the same
 bit for bit (``tests/test_jnd_aot.py`` compares them on real meshes, every light mode and search).
 
