@@ -276,8 +276,8 @@ def test_workers_reaped_by_someone_else_still_count():
 SIGNAL_CHILD = r"""
 import os, signal, sys, numpy as np
 from jnd import _forked
-if sys.argv[1] == "ignore":
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+# set either way: a process started with SIGINT ignored (as pytest-xdist's workers start theirs) keeps it ignored
+signal.signal(signal.SIGINT, signal.SIG_IGN if sys.argv[1] == "ignore" else signal.default_int_handler)
 resets = []
 def lanes(w, n, out):
     if w == 1:
