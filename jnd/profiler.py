@@ -375,9 +375,15 @@ class Profiler:
         if kind == "normal":
             return np.ascontiguousarray(self._normals[verts][:, None, :])
         if kind == "tangent":
+            # cos * t1 + sin * t2, direction by direction: the same numbers without (q, K, 3) temporaries (the
+            # working memory :func:`search_memory_bytes` counts is the result alone)
             ang = 2.0 * np.pi * np.arange(value) / value
-            return np.ascontiguousarray(np.cos(ang)[None, :, None] * self._t1[verts][:, None, :]
-                                        + np.sin(ang)[None, :, None] * self._t2[verts][:, None, :])
+            cos, sin = np.cos(ang), np.sin(ang)
+            t1, t2 = self._t1[verts], self._t2[verts]
+            out = np.empty((verts.shape[0], value, 3))
+            for k in range(value):
+                out[:, k] = cos[k] * t1 + sin[k] * t2
+            return out
         return np.ascontiguousarray(value[verts])
 
     def _lights(self, light, n_lights):
