@@ -30,8 +30,6 @@ def worker_count() -> int:
     """Processes (or numba threads) a parallel loop uses: numba's thread count when numba is loaded (so that
     ``numba.set_num_threads`` applies to both), else ``NUMBA_NUM_THREADS`` or the CPUs this process may run
     on, as numba's own default (``os.sched_getaffinity``: a container's or ``taskset``'s share)."""
-    import sys
-
     numba = sys.modules.get("numba")
     if numba is not None and hasattr(numba, "get_num_threads"):
         return int(numba.get_num_threads())
