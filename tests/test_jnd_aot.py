@@ -35,6 +35,18 @@ def _jit_only(monkeypatch):
     monkeypatch.setitem(_aot._LOADED, "module", None)
 
 
+def _spy_matches(monkeypatch) -> list:
+    """Record every argument check of the ahead-of-time calls (False: that call went to numba instead)."""
+    checks, real = [], _aot._matches
+
+    def spy(kinds, args):
+        checks.append(real(kinds, args))
+        return checks[-1]
+
+    monkeypatch.setattr(_aot, "_matches", spy)
+    return checks
+
+
 def _results(profiler, **query):
     r = profiler.thresholds(**query)
     return r.jnd, r.flags, r.visibility, r.evaluations
@@ -52,7 +64,9 @@ CASES = [
 @pytest.mark.parametrize("name,query", CASES, ids=[f"{n}-{i}" for i, (n, _) in enumerate(CASES)])
 def test_the_ahead_of_time_kernel_equals_numbas_bit_for_bit(built, mesh_path, monkeypatch, name, query):
     profiler = Profiler(mesh_path(name))
+    checks = _spy_matches(monkeypatch)
     aot = _results(profiler, **query)
+    assert checks and all(checks)  # every call through the ahead-of-time kernel, none sent to numba
     _jit_only(monkeypatch)
     jit = _results(profiler, **query)
     for a, b in zip(aot, jit):
@@ -83,7 +97,9 @@ def test_the_ahead_of_time_closest_points_equal_numbas_bit_for_bit(built, mesh_p
         points, faces = sample_surface(far, 30_000, np.random.default_rng(1))
         return (points, faces, *surface_index(cow).closest_points(points), mrms(cow, far, n_samples=20_000).mrms)
 
+    checks = _spy_matches(monkeypatch)
     aot = compute()
+    assert len(checks) >= 4 and all(checks)  # samples, pieces, hierarchy and query lanes, all ahead of time
     _jit_only(monkeypatch)
     jit = compute()
     for a, b in zip(aot, jit):
