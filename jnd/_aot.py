@@ -224,7 +224,7 @@ def run_lanes(name: str, n_blocks: int, outputs: tuple, args: tuple, *, min_bloc
         return False
     n_workers = max(1, min(_forked.worker_count(), n_blocks // min_blocks_per_worker))
     taken = _forked.shared_empty(n_blocks, np.bool_)
-    lane_args = (taken, *outputs, *args, 2 * ((n_workers + 1) // 2))
+    lane_args = (taken, *outputs, *args, _forked.lane_count(n_workers))
     if not _matches(EXPORTS[name][1], (0, 1, *lane_args)):
         return False
     _forked.run_lanes(compiled, n_workers, lane_args, reset=lambda: taken.fill(False))

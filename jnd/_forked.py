@@ -41,6 +41,12 @@ def worker_count() -> int:
     return max(os.cpu_count() or 1, 1)
 
 
+def lane_count(n_workers: int) -> int:
+    """Lanes of :func:`jnd._numba.lane_walk` for ``n_workers`` threads or processes: two per pair of workers (a
+    lone last worker gets a pair to itself)."""
+    return 2 * ((int(n_workers) + 1) // 2)
+
+
 def shared_empty(n: int, dtype) -> np.ndarray:
     """A (n,) array in anonymous shared memory (zero-filled), written by forked workers and read by the parent.
     (Copy what a caller keeps: a process the caller forks later would share it too.)"""

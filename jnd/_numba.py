@@ -166,10 +166,11 @@ LAZY_ENVIRONMENTS = _install_env()
 
 
 def lane_count() -> int:
-    """Lanes of :func:`lane_walk` for numba's threads now: two per pair of threads (a lone last thread gets a
-    pair to itself).  Passed to the compiled loops as an argument (``numba.get_num_threads`` inside them would
-    keep them out of numba's cache)."""
-    return 2 * ((numba.get_num_threads() + 1) // 2)
+    """Lanes of :func:`lane_walk` for numba's threads now (:func:`jnd._forked.lane_count`).  Passed to the compiled
+    loops as an argument (``numba.get_num_threads`` inside them would keep them out of numba's cache)."""
+    from ._forked import lane_count as lanes_for
+
+    return lanes_for(numba.get_num_threads())
 
 
 @numba.njit(cache=True, inline="always")

@@ -174,10 +174,10 @@ def _query(*args):
         if _aot.run_lanes("query_lanes", (n + chunk - 1) // chunk, outputs, args,
                           min_blocks_per_worker=MIN_CHUNKS_PER_WORKER):
             return outputs[0], outputs[1], closest.copy()  # returned to the caller: not shared with later forks
+    from ._numba import lane_count
     from .surface_kernels import query
 
-    n_workers = _forked.worker_count()
-    return query(*args, 2 * ((n_workers + 1) // 2))  # two lanes per pair of threads (jnd._numba.lane_count)
+    return query(*args, lane_count())
 
 
 def surface_index(vertices, faces, *, source: str = "<array>") -> SurfaceIndex:

@@ -691,9 +691,9 @@ def _search(*args):
                           min_blocks_per_worker=MIN_BLOCKS_PER_WORKER):
             return outputs
     from . import kernel
+    from ._numba import lane_count
 
-    n_workers = _forked.worker_count()
-    return kernel.search(*args, 2 * ((n_workers + 1) // 2))  # two lanes per pair of threads (jnd._numba.lane_count)
+    return kernel.search(*args, lane_count())
 
 
 def _median(values: np.ndarray) -> float:
