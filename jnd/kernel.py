@@ -102,16 +102,20 @@ JUMP_ABS = 1e-14
 STALL_REL = 1e-7
 #: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound.
 REFINE_FRACTION = 0.8
-#: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_EDGE + tangent * tau`` of the mean
-#: length of the edges at the vertex, ``tau`` the direction's component tangent to the vertex's faces,
-#: at most half the search bound; ``FIRST_STEP_OF_UPPER`` of the bound for a vertex without an incident
-#: edge in its pairs.  Measured: along the normal the JND is 0.4-3 % of the mean edge (5th-95th
-#: percentiles, buste.off and horse.ply, light-independent); along an edge it is 11 % (buste.off
+#: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_THRESHOLD / S + tangent * tau`` of the
+#: mean length of the edges at the vertex, ``S`` the largest initial sensitivity (the CSF at the
+#: frequency, Eq. 6) of its pairs, ``1 / S`` the contrast threshold without masking (Eq. 8), ``tau`` the
+#: direction's component tangent to the vertex's faces; at most half the search bound;
+#: ``FIRST_STEP_OF_UPPER`` of the bound for a vertex without an incident edge in its pairs.  Measured:
+#: along the normal the JND is 0.4-3 % of the mean edge on buste.off and horse.ply (5th-95th percentiles,
+#: light-independent, ``S`` 28-47) and 4-9 % on horse.ply subdivided twice (edges a quarter as long, so
+#: at the display's Nyquist frequency, ``S = 4.3``): a share of the edge alone started that mesh 10x
+#: too low (6.05 evaluations per vertex, 5.00 with ``1 / S``).  Along an edge the JND is 11 % (buste.off
 #: subdivided once) to 24 % (horse.ply) of the edge's length (medians; 5th percentiles 0.5 % and 6 %).
 #: The profile (:func:`search`) passes ``tangent = 0``; the simplification's edge JNDs pass
 #: :data:`FIRST_STEP_TANGENT`: evaluations per edge JND of the subdivided buste.off's simplification
-#: 6.47 with 0, 4.67 with 0.093.
-FIRST_STEP_OF_EDGE = 0.007
+#: 6.47 with 0, 4.67 with 0.093 (measured with the share of the edge, 0.007, for the first term).
+FIRST_STEP_OF_THRESHOLD = 0.25
 FIRST_STEP_TANGENT = 0.093
 FIRST_STEP_OF_UPPER = 5e-4
 
@@ -643,8 +647,33 @@ def _independent_lights(normal, t1, t2, alpha_bar, polar_fraction, cos_az, sin_a
 
 
 @numba.njit(cache=True)
+def _quadratic_solve(t_lo, x_lo, t_hi, x_hi, x_aim):
+    """The ``t > 0`` where ``a t + b t^2 = x_aim``, the model through the origin, ``(t_lo, x_lo)`` and
+    ``(t_hi, x_hi)`` (the ratio vanishes at ``d = 0``; to second order a smooth function of ``d``);
+    -1 where there is none (the points not both positive and increasing in ``t``, a concave model
+    that stays below the aim)."""
+    if not (0.0 < t_lo < t_hi and x_lo > 0.0 and x_hi > 0.0):
+        return -1.0
+    b = (x_hi / t_hi - x_lo / t_lo) / (t_hi - t_lo)
+    a = x_lo / t_lo - b * t_lo
+    disc = a * a + 4.0 * b * x_aim
+    if not disc >= 0.0:
+        return -1.0
+    r = np.sqrt(disc)
+    if a > 0.0:
+        return 2.0 * x_aim / (a + r)  # the root of smallest magnitude, without cancellation
+    if b > 0.0:
+        return (r - a) / (2.0 * b)
+    return -1.0
+
+
+@numba.njit(cache=True)
 def _interpolate(t_lo, x_lo, t_hi, x_hi, x_aim):
-    """Displacement in (t_lo, t_hi) where log x is x_aim, interpolating linearly in log t (a power law)."""
+    """Displacement in (t_lo, t_hi) where the ratio is ``x_aim``: on the quadratic through the origin and
+    the two points (:func:`_quadratic_solve`), else interpolating log x linearly in log t (a power law)."""
+    t = _quadratic_solve(t_lo, x_lo, t_hi, x_hi, x_aim)
+    if t_lo < t < t_hi:
+        return t
     if t_lo > 0.0 and x_lo > 0.0 and x_hi > x_lo:
         w = (np.log(x_aim) - np.log(x_lo)) / (np.log(x_hi) - np.log(x_lo))
         t = np.exp(np.log(t_lo) + w * (np.log(t_hi) - np.log(t_lo)))
@@ -659,10 +688,10 @@ def _interpolate(t_lo, x_lo, t_hi, x_hi, x_aim):
 
 @numba.njit(cache=True)
 def _first_step(qs, m, upper, dirs, tangent):
-    """The sweep's first displacement (see :data:`FIRST_STEP_OF_EDGE`), from the query's state at
+    """The sweep's first displacement (see :data:`FIRST_STEP_OF_THRESHOLD`), from the query's state at
     ``d = 0`` (:func:`_prepare`): its incident edges are its pairs' shared edges through the vertex,
-    and their faces' summed unit normals give the normal that the directions ``dirs`` (K, 3) are
-    measured from (the smallest step over the directions)."""
+    its pairs' initial sensitivities give ``S``, and their faces' summed unit normals give the normal
+    that the directions ``dirs`` (K, 3) are measured from (the smallest step over the directions)."""
     quad, role, na, nb = qs[0], qs[1], qs[10], qs[11]
     e_sum = 0.0
     e_n = 0
@@ -677,7 +706,11 @@ def _first_step(qs, m, upper, dirs, tangent):
             nx += na[0, 0, j, 0] + nb[0, 0, j, 0]
             ny += na[0, 0, j, 1] + nb[0, 0, j, 1]
             nz += na[0, 0, j, 2] + nb[0, 0, j, 2]
-    if not (e_n > 0 and e_sum > 0.0):
+    sens0 = qs[3]
+    s_max = 0.0
+    for j in range(m):
+        s_max = max(s_max, sens0[j])  # negative: a pair that does not count (behind the camera)
+    if not (e_n > 0 and e_sum > 0.0 and s_max > 0.0):
         return FIRST_STEP_OF_UPPER * upper
     nn = np.sqrt(nx * nx + ny * ny + nz * nz)
     tau = 1.0
@@ -685,7 +718,7 @@ def _first_step(qs, m, upper, dirs, tangent):
         for k in range(dirs.shape[0]):  # the smallest over the directions
             c = (dirs[k, 0] * nx + dirs[k, 1] * ny + dirs[k, 2] * nz) / nn
             tau = min(tau, np.sqrt(max(1.0 - c * c, 0.0)))
-    return min((FIRST_STEP_OF_EDGE + tangent * tau) * e_sum / e_n, 0.5 * upper)
+    return min((FIRST_STEP_OF_THRESHOLD / s_max + tangent * tau) * e_sum / e_n, 0.5 * upper)
 
 
 @numba.njit(cache=True)
@@ -697,19 +730,22 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     :data:`FLAG_NON_MONOTONE`'s first case; it does not change ``d``).  ``t_first``: the first
     displacement tried (:func:`_first_step` for a vertex's own JND).
 
-    Step control: the first displacement is ``t_first``; the next is predicted (log-log interpolation
-    towards a goal ratio between the last proved point and the nearest point evaluated above it, or a
-    power-law extrapolation, growing by at least 0.1 %, and 4x on a plateau) for a goal the bound can
-    prove: over a step the bound exceeds the visibility's own rise by a factor ``kappa`` measured on
-    the last proved step whose bound was refined (prior 1.2, to which an unmeasured ``kappa``
-    relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped
-    in the lower part of the band.  The step is also limited by a length ``h`` that doubles after a
-    proved step and shrinks after a failed one (by the fraction of the step the bound could have
-    proved were it linear in it, within [0.05, 0.9]), so that a region the bound cannot prove in one
-    step is crossed in steps that grow again behind it.  (These constants were tuned on buste.off with
-    256 lights and horse.ply with 64 lights and one front light: 6.67, 6.66 and 3.76 evaluations per
-    vertex before, 5.03, 4.89 and 3.25 after; the proof, and so the first-crossing property, does not
-    depend on them.)
+    Step control: the first displacement is ``t_first``; the next is predicted (on the quadratic
+    through the origin and two points, :func:`_interpolate`, towards a goal ratio between the last
+    proved point and the nearest point evaluated above it; or extrapolated on that quadratic through
+    the last two proved points, else on a power law, growing by at least 0.1 %, and 4x on a plateau)
+    for a goal the bound can prove: over a step the bound exceeds the visibility's own rise by a
+    factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to which an
+    unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped in the
+    lower part of the band.  After the first failed step the step is also limited by a length ``h``
+    that doubles after a proved step and shrinks after a failed one (by the fraction of the step the
+    bound could have proved were it linear in it, within [0.05, 0.9]), so that a region the bound
+    cannot prove in one step is crossed in steps that grow again behind it.  (These constants were
+    tuned on buste.off with 256 lights and horse.ply with 64 lights and one front light: 6.67, 6.66 and
+    3.76 evaluations per vertex before, 5.03, 4.89 and 3.25 after; with the sensitivity in the first
+    step, the quadratic and ``h`` unlimited until a failure, 4.92, 4.79 and 3.05, and horse.ply
+    subdivided twice 6.05 -> 5.00.  The proof, and so the first-crossing property, does not depend on
+    them.)
     """
     beta = model[7]
     x_t = _ratio_at(th, beta)
@@ -746,7 +782,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             if x1 < x_c * (1.0 - 1e-9):
                 flags |= FLAG_NON_MONOTONE
             stalls = stalls + 1 if t1 - t_c <= STALL_REL * t1 else 0
-            h = 2.0 * (t1 - t_c)
+            if h < np.inf:  # unlimited until a step fails
+                h = 2.0 * (t1 - t_c)
             t_prev, x_prev = t_c, x_c
             t_c, x_c = t1, x1
             cur = _next_buffer(cur)
@@ -789,6 +826,9 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
                 if ta > 0.0 and xa > 0.0 and xb > xa:
                     gamma = np.log(xb / xa) / np.log(tb / ta)
                 t_try = tb * max((goal / xb) ** (1.0 / min(max(gamma, 0.5), 3.0)), 1.001)
+                t_quad = _quadratic_solve(ta, xa, tb, xb, goal)
+                if t_quad > 1.001 * tb:  # the quadratic through the origin where it extrapolates
+                    t_try = t_quad
                 if ta > 0.0 and (xb <= xa or gamma < 0.1):
                     t_try = max(t_try, 4.0 * tb)  # a plateau: do not stall
             else:
