@@ -57,7 +57,7 @@ it reaches the threshold, by an upper bound of the visibility over the whole int
   growing factor times a falling one) and never more than its global maximum.  Eq. (8)'s threshold
   falls as the sensitivity rises (for ``s = 1``; the general case takes each term's own extreme).
 
-The step from ``d0`` is chosen by log-log interpolation towards the middle of the band
+The step from ``d0`` is chosen by interpolation (:func:`_interpolate`) towards the middle of the band
 ``[th - precision, th)`` (the first steps extrapolate, as Algorithm 1 cannot); a step whose bound
 fails is shortened, and the sweep stops at the first proved point whose visibility is in that band.
 The reported JND ``d`` therefore has ``th - precision <= p(d) < th`` and *every* displacement below it
@@ -733,7 +733,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     Step control: the first displacement is ``t_first``; the next is predicted (on the quadratic
     through the origin and two points, :func:`_interpolate`, towards a goal ratio between the last
     proved point and the nearest point evaluated above it; or extrapolated on that quadratic through
-    the last two proved points, else on a power law, growing by at least 0.1 %, and 4x on a plateau)
+    the two nearest points below the goal, else on a power law, growing by at least 0.1 %, and 4x on a
+    plateau)
     for a goal the bound can prove: over a step the bound exceeds the visibility's own rise by a
     factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to which an
     unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped in the
@@ -743,7 +744,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     cannot prove in one step is crossed in steps that grow again behind it.  (These constants were
     tuned on buste.off with 256 lights and horse.ply with 64 lights and one front light: 6.67, 6.66 and
     3.76 evaluations per vertex before, 5.03, 4.89 and 3.25 after; with the sensitivity in the first
-    step, the quadratic and ``h`` unlimited until a failure, 4.92, 4.79 and 3.05, and horse.ply
+    step, the quadratic and ``h`` unlimited until a failure, 4.93, 4.79 and 3.05, and horse.ply
     subdivided twice 6.05 -> 5.00.  The proof, and so the first-crossing property, does not depend on
     them.)
     """
