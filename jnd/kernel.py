@@ -692,13 +692,15 @@ def _first_step(qs, m, upper, dirs, tangent):
     ``d = 0`` (:func:`_prepare`): its incident edges are its pairs' shared edges through the vertex,
     its pairs' initial sensitivities give ``S``, and their faces' summed unit normals give the normal
     that the directions ``dirs`` (K, 3) are measured from (the smallest step over the directions)."""
-    quad, role, na, nb = qs[0], qs[1], qs[10], qs[11]
+    quad, role, sens0, na, nb = qs[0], qs[1], qs[3], qs[10], qs[11]
     e_sum = 0.0
     e_n = 0
+    s_max = 0.0
     nx = 0.0
     ny = 0.0
     nz = 0.0
     for j in range(m):
+        s_max = max(s_max, sens0[j])  # negative: a pair that does not count (behind the camera)
         if role[j] < 2:
             e_sum += np.sqrt((quad[j, 1, 0] - quad[j, 0, 0]) ** 2 + (quad[j, 1, 1] - quad[j, 0, 1]) ** 2
                              + (quad[j, 1, 2] - quad[j, 0, 2]) ** 2)
@@ -706,10 +708,6 @@ def _first_step(qs, m, upper, dirs, tangent):
             nx += na[0, 0, j, 0] + nb[0, 0, j, 0]
             ny += na[0, 0, j, 1] + nb[0, 0, j, 1]
             nz += na[0, 0, j, 2] + nb[0, 0, j, 2]
-    sens0 = qs[3]
-    s_max = 0.0
-    for j in range(m):
-        s_max = max(s_max, sens0[j])  # negative: a pair that does not count (behind the camera)
     if not (e_n > 0 and e_sum > 0.0 and s_max > 0.0):
         return FIRST_STEP_OF_UPPER * upper
     nn = np.sqrt(nx * nx + ny * ny + nz * nz)
@@ -734,9 +732,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     through the origin and two points, :func:`_interpolate`, towards a goal ratio between the last
     proved point and the nearest point evaluated above it; or extrapolated on that quadratic through
     the two nearest points below the goal, else on a power law, growing by at least 0.1 %, and 4x on a
-    plateau)
-    for a goal the bound can prove: over a step the bound exceeds the visibility's own rise by a
-    factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to which an
+    plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own rise by
+    a factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to which an
     unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped in the
     lower part of the band.  After the first failed step the step is also limited by a length ``h``
     that doubles after a proved step and shrinks after a failed one (by the fraction of the step the
