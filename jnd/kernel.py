@@ -57,9 +57,11 @@ it reaches the threshold, by an upper bound of the visibility over the whole int
   growing factor times a falling one) and never more than its global maximum.  Eq. (8)'s threshold
   falls as the sensitivity rises (for ``s = 1``; the general case takes each term's own extreme).
 
-The step from ``d0`` is chosen by interpolation (:func:`_interpolate`) towards the middle of the band
-``[th - precision, th)`` (the first steps extrapolate, as Algorithm 1 cannot); a step whose bound
-fails is shortened, and the sweep stops at the first proved point whose visibility is in that band.
+The step from ``d0`` aims at the lower part of the band ``[th - precision, th)``: at the displacement where
+the element (direction, pair, light) that gave the latest evaluation its visibility reaches that goal, found
+on that one element's own ratio (:func:`_element_solve`, a few scalar evaluations); where that fails, by
+interpolating or extrapolating the visibility itself (:func:`_interpolate`).  A step whose bound fails
+is shortened, and the sweep stops at the first proved point whose visibility is in that band.
 The reported JND ``d`` therefore has ``th - precision <= p(d) < th`` and *every* displacement below it
 has visibility below ``th`` (the property ``tests/test_jnd_first_crossing.py`` checks on a fine grid).
 It is one-sided where Algorithm 1 accepts ``|p - th| <= precision``: a JND at ``p = 0.953`` would have
@@ -118,6 +120,13 @@ REFINE_FRACTION = 0.8
 FIRST_STEP_OF_THRESHOLD = 0.25
 FIRST_STEP_TANGENT = 0.093
 FIRST_STEP_OF_UPPER = 5e-4
+#: Secant steps of the step control's element solve (:func:`_element_solve`).
+ELEMENT_STEPS = 3
+#: The share of the room to the threshold ratio a step aims at (:func:`_first_crossing`): the step lands on its
+#: goal, so the bound is expected at ``x_c + GOAL_SHARE (x_t - x_c)``; below 1, so that it is not a coin flip
+#: whether rounding proves the step (1 made one of spot.obj's 17,568 edge JNDs differ by 0.25 % between the
+#: simplification's state and a Profiler of the same mesh, whose on-screen lengths differ by rounding).
+GOAL_SHARE = 0.99
 
 # modes of _evaluate
 _VALUE = 0  # visibility at d1 only
@@ -410,16 +419,18 @@ def _path_bound(ra0, rb0, ra1, rb1, lena0, lena, lenb0, lenb, c_s, c_e, cj, fsig
 
 @numba.njit(cache=True)
 def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_cert):
-    """One query at ``d1``, every direction: ``(best, fail, bmax)``.
+    """One query at ``d1``, every direction: ``(best, fail, bmax, arg)``.
 
-    ``best`` is the largest ratio ``delta_c / T`` (exact) over (direction, pair, light).  In ``_REACHES`` mode
-    the evaluation stops after the first pair where ``best`` reaches ``x_cert`` (then the level asked about, not
-    the certification margin): ``best >= x_cert`` is then the same answer as in ``_VALUE`` mode, and ``best``
-    is exact only below ``x_cert``.  (Where a displacement is visible one pair shows it, and the rest are not
-    needed: a simplification's test, the search's look at the bound.)  In ``_BOUND`` mode also: ``bmax`` an
-    upper bound of the ratio over ``[d0, d1]`` from the state at ``d0`` (buffer ``cur``), ``fail`` whether it
-    reaches ``x_cert`` (then ``bmax`` is only an estimate of the bound's size), and the state at ``d1`` into
-    buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the state at ``d = 0``).
+    ``best`` is the largest ratio ``delta_c / T`` (exact) over (direction, pair, light), and ``arg`` the
+    element that has it, ``(k m + j) L + l`` for direction ``k``, pair ``j``, light ``l`` (-1 while ``best`` is
+    0).  In ``_REACHES`` mode the evaluation stops after the first pair where ``best`` reaches ``x_cert``
+    (then the level asked about, not the certification margin): ``best >= x_cert`` is then the same answer
+    as in ``_VALUE`` mode, and ``best`` is exact only below ``x_cert``.  (Where a displacement is visible one
+    pair shows it, and the rest are not needed: a simplification's test, the search's look at the bound.)
+    In ``_BOUND`` mode also: ``bmax`` an upper bound of the ratio over ``[d0, d1]`` from the state at ``d0``
+    (buffer ``cur``), ``fail`` whether it reaches ``x_cert`` (then ``bmax`` is only an estimate of the
+    bound's size), and the state at ``d1`` into buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the
+    state at ``d = 0``).
 
     The bound of the new contrast is the tighter of two: the luminance box (each face's luminance
     within its end values widened by the arc slack, exact to second order when one face moves), and
@@ -444,8 +455,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     step = d1 - d0
     h8 = step * step / 8.0
     best = 0.0
+    arg = -1
     fail = False
     bmax = 0.0
+    x_ref = REFINE_FRACTION * x_cert
     q = np.empty((4, 3))
     for k in range(dirs.shape[0]):
         nx = vpos[0] + d1 * dirs[k, 0]
@@ -488,6 +501,9 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                     moved = True
             e1_inv = 1.0 if (s == 1.0 or not moved) else sens ** (1.0 - s)
             # -------------------------------------------------------------- the value at d1 (every mode)
+            # n_up: the lights whose cheap bound could beat ``best`` (counted in the vectorised loop, so
+            # that the scalar loop below runs only for a pair that has one; ``best`` only grows in it)
+            n_up = 0
             if want_bound:
                 for l in range(nl):
                     ra1 = lights[0, l] * ax + lights[1, l] * ay + lights[2, l] * az
@@ -500,15 +516,19 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                     cs[nxt, k, j, l] = cn
                     dc = _ab(cn - fsign * c0[j, l])
                     w_dc[l] = dc
-                    w_ub[l] = dc * (_mn(sens, inv_gain[j, l] * e1_inv) if moved else inv_floor[j, l])
+                    ub = dc * (_mn(sens, inv_gain[j, l] * e1_inv) if moved else inv_floor[j, l])
+                    w_ub[l] = ub
+                    n_up += 1 if ub * (1.0 + 1e-12) > best else 0
             else:
                 for l in range(nl):
                     la = _mx(lights[0, l] * ax + lights[1, l] * ay + lights[2, l] * az, 0.0)
                     lb = _mx(lights[0, l] * bx + lights[1, l] * by + lights[2, l] * bz, 0.0)
                     dc = _ab(_ab(la - lb) / _mx(la + lb, 1e-300) - fsign * c0[j, l])
                     w_dc[l] = dc
-                    w_ub[l] = dc * (_mn(sens, inv_gain[j, l] * e1_inv) if moved else inv_floor[j, l])
-            for l in range(nl):
+                    ub = dc * (_mn(sens, inv_gain[j, l] * e1_inv) if moved else inv_floor[j, l])
+                    w_ub[l] = ub
+                    n_up += 1 if ub * (1.0 + 1e-12) > best else 0
+            for l in range(nl if n_up > 0 else 0):
                 if w_ub[l] * (1.0 + 1e-12) > best and c0[j, l] >= 0.0:  # the cheap bound could beat best
                     cj = c0[j, l]
                     if moved:
@@ -521,9 +541,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                     x = w_dc[l] / t
                     if x > best:
                         best = x
+                        arg = (k * m + j) * nl + l
             if not want_bound:
                 if mode == _REACHES and best >= x_cert:
-                    return best, fail, bmax
+                    return best, fail, bmax, arg
                 continue
             # -------------------------------------------------------------- the bound over [d0, d1]
             na[nxt, k, j, 0] = ax
@@ -566,6 +587,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 if s != 1.0:
                     eb_inv = (sens0[j] if s > 1.0 else sens_b) ** (1.0 - s)
             fixed_sens = r < 2
+            n_ref = 0
             for l in range(nl):
                 # the luminance box
                 ra0 = ra[cur, k, j, l]
@@ -583,7 +605,14 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 cj = c0[j, l]
                 dcb = _mx(cmax - fsign_b * cj, cj - cmin)
                 w_dcb[l] = dcb
-                w_xb[l] = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
+                xb = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
+                w_xb[l] = xb
+                n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
+            if n_ref == 0:
+                # nothing to refine (``bmax`` only grows in the loop below): the largest box bound
+                for l in range(nl):
+                    bmax = _mx(w_xb[l], bmax)  # as below: a NaN bound is passed over
+                continue
             # the elements the cheap box bound does not prove: refine (path bound, exact Eq. 8)
             curv = False
             ka1 = -1.0
@@ -624,7 +653,84 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                         fail = True
                 if xb > bmax:
                     bmax = xb
-    return best, fail, bmax
+    return best, fail, bmax, arg
+
+
+@numba.njit(cache=True)
+def _element_ratio(d, arg, vpos, dirs, m, qs, lights, view, cam, model):
+    """``delta_c / T`` of one element at displacement ``d``: ``arg = (k m + j) L + l`` for direction ``k``,
+    pair ``j`` and light ``l`` (the element :func:`_evaluate` returns as its largest), with
+    :func:`_evaluate`'s arithmetic for it (the same number); -1 where a face of the pair collapses."""
+    quad, role, sign0, sens0, fixed_px, c0, inv_floor, inv_gain, gain, t0 = qs[:10]
+    a_, f0_, p_, k1, k2, s, b, beta = model
+    focal_px, width_px, height_px, px_per_degree = cam[0], cam[1], cam[2], cam[3]
+    nl = lights.shape[1]
+    l = arg % nl
+    j = (arg // nl) % m
+    k = arg // nl // m
+    r = role[j]
+    nx = vpos[0] + d * dirs[k, 0]
+    ny = vpos[1] + d * dirs[k, 1]
+    nz = vpos[2] + d * dirs[k, 2]
+    # the pair's corners e0, e1, a, b with the moving one displaced
+    ex, ey, ez = (nx, ny, nz) if r == 0 else (quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2])
+    fx, fy, fz = (nx, ny, nz) if r == 1 else (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2])
+    gx, gy, gz = (nx, ny, nz) if r == 2 else (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2])
+    hx, hy, hz = (nx, ny, nz) if r == 3 else (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2])
+    ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
+    bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
+    if not (lena > 0.0 and lenb > 0.0):
+        return -1.0
+    side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
+    fsign = -1.0 if side * sign0[j] < 0.0 else 1.0
+    sens = sens0[j]
+    moved = False
+    if r >= 2:
+        npx = _length_px(gx, gy, gz, hx, hy, hz, view, focal_px, width_px, height_px)
+        s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
+        if s_new > sens:
+            sens = s_new
+            moved = True
+    la = _mx(lights[0, l] * ax + lights[1, l] * ay + lights[2, l] * az, 0.0)
+    lb = _mx(lights[0, l] * bx + lights[1, l] * by + lights[2, l] * bz, 0.0)
+    cj = c0[j, l]
+    dc = _ab(_ab(la - lb) / _mx(la + lb, 1e-300) - fsign * cj)
+    if moved or t0[j, l] < 0.0:
+        return dc / (_masking(cj * sens, k1, k2, s, b) / sens)
+    return dc / t0[j, l]
+
+
+@numba.njit(cache=True)
+def _element_solve(t1, x1, x_aim, arg, vpos, dirs, m, qs, lights, view, cam, model):
+    """The displacement at which the element ``arg`` (:func:`_element_ratio`), whose ratio is ``x1`` at ``t1``,
+    reaches ``x_aim``: :data:`ELEMENT_STEPS` secant steps on its own ratio from the origin (where it is 0) and
+    ``t1``, each on the quadratic through the origin and the two latest points (:func:`_quadratic_solve`); -1
+    where they fail.  A fixed number of steps, not a tolerance, so that the result moves smoothly with its inputs
+    (a stopping rule would turn their rounding into a step's worth of difference)."""
+    t_a = 0.0
+    x_a = 0.0
+    t_b = t1
+    x_b = x1
+    t_new = -1.0
+    for _ in range(ELEMENT_STEPS):
+        if t_a > 0.0:
+            t_new = (_quadratic_solve(t_a, x_a, t_b, x_b, x_aim) if t_a < t_b else
+                     _quadratic_solve(t_b, x_b, t_a, x_a, x_aim))
+            if not t_new > 0.0 and x_b != x_a:
+                t_new = t_b + (x_aim - x_b) * (t_b - t_a) / (x_b - x_a)  # the secant itself
+        else:
+            t_new = t_b * x_aim / x_b
+        if not (t_new > 0.0 and t_new < np.inf):
+            return -1.0
+        x_new = _element_ratio(t_new, arg, vpos, dirs, m, qs, lights, view, cam, model)
+        if x_new < 0.0:
+            return -1.0
+        if x_new == x_aim:
+            return t_new
+        if t_a <= 0.0 or abs(t_new - t_b) <= abs(t_new - t_a):
+            t_a, x_a = t_b, x_b
+        t_b, x_b = t_new, x_new
+    return t_new
 
 
 @numba.njit(cache=True)
@@ -728,22 +834,26 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     :data:`FLAG_NON_MONOTONE`'s first case; it does not change ``d``).  ``t_first``: the first
     displacement tried (:func:`_first_step` for a vertex's own JND).
 
-    Step control: the first displacement is ``t_first``; the next is predicted (on the quadratic
-    through the origin and two points, :func:`_interpolate`, towards a goal ratio between the last
-    proved point and the nearest point evaluated above it; or extrapolated on that quadratic through
-    the two nearest points below the goal, else on a power law, growing by at least 0.1 %, and 4x on a
-    plateau) for a goal the bound can prove: over a step the bound exceeds the visibility's own rise by
-    a factor ``kappa`` measured on the last proved step whose bound was refined (prior 1.2, to which an
-    unmeasured ``kappa`` relaxes), so the goal is ``x_c + 0.95 (x_t - x_c) / kappa``, capped in the
-    lower part of the band.  After the first failed step the step is also limited by a length ``h``
-    that doubles after a proved step and shrinks after a failed one (by the fraction of the step the
-    bound could have proved were it linear in it, within [0.05, 0.9]), so that a region the bound
-    cannot prove in one step is crossed in steps that grow again behind it.  (These constants were
-    tuned on buste.off with 256 lights and horse.ply with 64 lights and one front light: 6.67, 6.66 and
-    3.76 evaluations per vertex before, 5.03, 4.89 and 3.25 after; with the sensitivity in the first
-    step, the quadratic and ``h`` unlimited until a failure, 4.93, 4.79 and 3.05, and horse.ply
-    subdivided twice 6.05 -> 5.00.  The proof, and so the first-crossing property, does not depend on
-    them.)
+    Step control: the first displacement is ``t_first``; each next one aims at a goal ratio the bound can
+    prove: over a step the bound exceeds the visibility's own rise by a factor ``kappa`` measured on the
+    last proved step whose bound was refined (prior 1.2, to which an unmeasured ``kappa`` relaxes), so the
+    goal is ``x_c + GOAL_SHARE (x_t - x_c) / kappa``, capped in the lower part of the band.  The displacement
+    is where the element that gave the latest evaluation its ratio reaches the goal (:func:`_element_solve`:
+    the visibility is that element's until another overtakes it, so the step lands on the goal, where a
+    model of the visibility from two or three of its values landed a few per cent off and cost a step
+    more).  Where that solve fails, and on a plateau of the ratio (where the step grows 4x, so as not to
+    stall below a level the visibility does not reach), the step is predicted from the ratio itself (on the
+    quadratic through the origin and two points, :func:`_interpolate`, between the last proved point and
+    the nearest point evaluated above it; or extrapolated on that quadratic through the two nearest points
+    below the goal, else on a power law, growing by at least 0.1 %).  After the first failed step the step
+    is also limited by a length ``h`` that doubles after a proved step and shrinks after a failed one (by
+    the fraction of the step the bound could have proved were it linear in it, within [0.05, 0.9]), so
+    that a region the bound cannot prove in one step is crossed in steps that grow again behind it.
+    (These constants were tuned on buste.off with 256 lights and horse.ply with 64 lights and one front
+    light: 6.67, 6.66 and 3.76 evaluations per vertex before, 5.03, 4.89 and 3.25 after; with the
+    sensitivity in the first step, the quadratic and ``h`` unlimited until a failure, 4.93, 4.79 and 3.05,
+    and horse.ply subdivided twice 6.05 -> 5.00; with the element solve, benchmarks/README.md.  The proof,
+    and so the first-crossing property, does not depend on them.)
     """
     beta = model[7]
     x_t = _ratio_at(th, beta)
@@ -768,7 +878,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     found = False
     while n_evals < max_evals:
         t1 = min(t_try, upper)
-        x1, fail, bmax = _evaluate(_BOUND, cur, t_c, t1, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_cert)
+        x1, fail, bmax, arg1 = _evaluate(_BOUND, cur, t_c, t1, vpos, dirs, m, qs, lights, view, cam, model, csf_max,
+                                         x_cert)
         n_evals += 1
         if not fail:  # proved: no displacement in [t_c, t1] is visible
             rise = max(x1, x_c) - x_c
@@ -806,7 +917,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             h = (t1 - t_c) * frac
             if h <= max(JUMP_REL * t_c, JUMP_ABS * upper):
                 return t_c, _probability(x_c, beta), flags | FLAG_JUMP, n_evals
-        goal = min(x_low, x_c + 0.95 * (x_t - x_c) / kappa)
+        goal = min(x_low, x_c + GOAL_SHARE * (x_t - x_c) / kappa)
+        plateau = False
         if t_n > 0.0 and x_n >= goal:
             t_try = _interpolate(t_c, x_c, t_n, x_n, goal)
         elif t_hi > 0.0:
@@ -829,8 +941,14 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
                     t_try = t_quad
                 if ta > 0.0 and (xb <= xa or gamma < 0.1):
                     t_try = max(t_try, 4.0 * tb)  # a plateau: do not stall
+                    plateau = True
             else:
                 t_try = tb * 100.0
+        if arg1 >= 0 and x1 > 0.0 and not plateau:
+            # rather: where the latest evaluation's largest element reaches the goal
+            t_elem = _element_solve(t1, x1, goal, arg1, vpos, dirs, m, qs, lights, view, cam, model)
+            if t_elem > t_c * (1.0 + 1e-6) and not (t_hi > 0.0 and t_elem >= t_hi):
+                t_try = t_elem
         if t_hi > 0.0 and t_try - t_c < 0.02 * (t_hi - t_c):
             # a visible displacement is known but the goal allows only a tiny step (a plateau, or a
             # bound that is loose however short the step where the visibility jumps): close in by halves
@@ -840,7 +958,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
         return t_c, _probability(x_c, beta), flags | FLAG_MAX_EVALS, n_evals
     # found: th - precision <= p(t_c) < th, and nothing below t_c reaches th
     if check_upper and t_c < upper:
-        x_up, _, _ = _evaluate(_REACHES, cur, t_c, upper, vpos, dirs, m, qs, lights, view, cam, model, csf_max, x_t)
+        x_up, _, _, _ = _evaluate(_REACHES, cur, t_c, upper, vpos, dirs, m, qs, lights, view, cam, model, csf_max,
+                                  x_t)
         n_evals += 1
         if x_up < x_t:
             flags |= FLAG_NON_MONOTONE
@@ -858,7 +977,7 @@ def _bisection(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, precisi
     p = 0.0
     n_evals = 0
     while n_evals < max_evals:
-        x, _, _ = _evaluate(_VALUE, 0, 0.0, d, vpos, dirs, m, qs, lights, view, cam, model, csf_max, 0.0)
+        x, _, _, _ = _evaluate(_VALUE, 0, 0.0, d, vpos, dirs, m, qs, lights, view, cam, model, csf_max, 0.0)
         p = _probability(x, beta)
         n_evals += 1
         if n_evals == 1 and p < th - precision:
@@ -1029,8 +1148,8 @@ def visibility(vertices, dirs, magnitudes, positions, pairs, na0, nb0, sens0, ve
                          independent, normals, t1, t2, alpha_bar, polar_fraction, cos_az, sin_az, view, cam, model,
                          lights, qs)
             for g in range(ng):
-                x, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[i, g], positions[v], dirs[i], m, qs, lights,
-                                    view, cam, model, 0.0, 0.0)
+                x, _, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[i, g], positions[v], dirs[i], m, qs, lights,
+                                       view, cam, model, 0.0, 0.0)
                 out[i, g] = _probability(x, beta)
     return out
 
@@ -1067,7 +1186,7 @@ def pair_ratios(v, direction, magnitudes, light, positions, pairs, na0, nb0, sen
         _prepare(v, 1, vertex_pair[s0 + j:s0 + j + 1], vertex_role[s0 + j:s0 + j + 1], positions, pairs, na0, nb0,
                  sens0, lights, model, view, cam, qs)
         for g in range(ng):
-            x, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[g], positions[v], dirs, 1, qs, lights, view, cam, model,
-                                0.0, 0.0)
+            x, _, _, _ = _evaluate(_VALUE, 0, 0.0, magnitudes[g], positions[v], dirs, 1, qs, lights, view, cam,
+                                   model, 0.0, 0.0)
             out[g, j] = x
     return out

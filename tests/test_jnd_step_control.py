@@ -1,4 +1,5 @@
-"""The first-crossing sweep's step control (jnd.kernel): the first step and the interpolation it predicts with.
+"""The first-crossing sweep's step control (jnd.kernel): the first step, the interpolation it predicts with, and the
+element solve that aims each step (one element's own ratio, the evaluation's number).
 
 The sweep's proof does not depend on these (tests/test_jnd_first_crossing.py checks the property); these
 tests check that each piece computes what its docstring says, with the expected numbers derived beside them.
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from jnd import kernel
+from jnd.profiler import Profiler
 
 
 def _quadratic(a, b, t):
@@ -96,3 +98,61 @@ def test_first_step_ignores_pairs_that_do_not_count_and_falls_back_on_the_bound(
     assert kernel._first_step(qs, m, 100.0, dirs, 0.0) == kernel.FIRST_STEP_OF_UPPER * 100.0
     qs, m = _query_state([None], [5.0])
     assert kernel._first_step(qs, m, 100.0, dirs, 0.0) == kernel.FIRST_STEP_OF_UPPER * 100.0
+
+
+def _cow_query(mesh_path, v, n_lights=16):
+    """A real query of cow.obj's merged vertex ``v`` (light-independent lights, its normal): the kernel's scratch
+    after kernel._query_setup, and the arguments kernel._evaluate takes after them."""
+    prof = Profiler(mesh_path("cow.obj"))
+    topo = prof.topology
+    independent, fixed, pattern = prof._lights("independent", n_lights)
+    verts = np.array([v])
+    normals, t1, t2, alpha = prof._query_arrays(verts)
+    dirs = prof._directions_of(prof._direction_source("normal", 4, None), verts)[0]
+    m = int(topo.vertex_ptr[v + 1] - topo.vertex_ptr[v])
+    qs = kernel._alloc(m, n_lights, 1)
+    lights = np.empty((3, n_lights))
+    kernel._query_setup(0, v, 1, topo.positions, topo.pairs, prof._na0, prof._nb0, prof._sens0, topo.vertex_ptr,
+                        topo.vertex_pair, topo.vertex_role, np.ascontiguousarray(fixed.T), independent, normals, t1,
+                        t2, alpha, pattern.polar_fraction, np.cos(pattern.azimuth_rad), np.sin(pattern.azimuth_rad),
+                        prof._view, prof._cam, prof._model, lights, qs)
+    jnd = float(prof.thresholds(light="independent", n_lights=n_lights,
+                                vertices=[int(prof.first_file_vertices()[v])]).jnd[0])
+    return prof, qs, m, lights, dirs, jnd
+
+
+@pytest.mark.parametrize("v", [0, 17, 1500])
+def test_element_ratio_is_the_evaluations_own_number_for_every_element(mesh_path, v):
+    prof, qs, m, lights, dirs, jnd = _cow_query(mesh_path, v)
+    topo = prof.topology
+    vpos, c0 = topo.positions[v], qs[5]
+    args = (prof._view, prof._cam, prof._model)
+    pair_args = (topo.positions, topo.pairs, prof._na0, prof._nb0, prof._sens0, topo.vertex_ptr, topo.vertex_pair,
+                 topo.vertex_role, *args)
+    for d in (0.3 * jnd, jnd, 3.0 * jnd):
+        best, _, _, arg = kernel._evaluate(kernel._VALUE, 0, 0.0, d, vpos, dirs, m, qs, lights, *args, 0.0, 0.0)
+        # the element _evaluate names as its largest has exactly its largest ratio
+        assert arg >= 0 and kernel._element_ratio(d, arg, vpos, dirs, m, qs, lights, *args) == best
+        # and every counting element (pair j, light l) has the ratio kernel.pair_ratios computes for it alone
+        for l in range(lights.shape[1]):
+            alone = kernel.pair_ratios(v, dirs[0], np.array([d]), np.ascontiguousarray(lights[:, l]), *pair_args)[0]
+            for j in range(m):
+                if c0[j, l] >= 0.0:
+                    assert kernel._element_ratio(d, j * lights.shape[1] + l, vpos, dirs, m, qs, lights, *args) \
+                        == alone[j], (d, j, l)
+
+
+def test_element_solve_finds_where_the_element_reaches_its_aim(mesh_path):
+    prof, qs, m, lights, dirs, jnd = _cow_query(mesh_path, 17)
+    vpos, args = prof.topology.positions[17], (prof._view, prof._cam, prof._model)
+    t1 = 0.4 * jnd
+    x1, _, _, arg = kernel._evaluate(kernel._VALUE, 0, 0.0, t1, vpos, dirs, m, qs, lights, *args, 0.0, 0.0)
+    for aim in (0.5 * x1, 2.0 * x1, 2.5 * x1):
+        t = kernel._element_solve(t1, x1, aim, arg, vpos, dirs, m, qs, lights, *args)
+        assert t > 0.0
+        x = kernel._element_ratio(t, arg, vpos, dirs, m, qs, lights, *args)
+        # close to the aim on the element's own ratio after ELEMENT_STEPS (3) secant steps on the quadratic through
+        # the origin (measured: 8e-9, 4e-6 and 2e-5 relative for aims 0.5, 2 and 2.5 times x1; the band a step
+        # aims into is 0.9 % of the ratio wide)
+        assert abs(x / aim - 1) < 1e-4
+        assert (t < t1) == (aim < x1)  # the ratio grows with the displacement here

@@ -446,8 +446,8 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
                     continue
                 extra = 0
                 if test_at[r] > 0.0:
-                    x_test, _, _ = kernel._evaluate(kernel._REACHES, 0, 0.0, test_at[r], pos[u], dirs, m, qs,
-                                                    lights, view, cam, model, csf_max, x_t)
+                    x_test, _, _, _ = kernel._evaluate(kernel._REACHES, 0, 0.0, test_at[r], pos[u], dirs, m, qs,
+                                                       lights, view, cam, model, csf_max, x_t)
                     if x_test >= x_t:
                         out[r] = test_at[r]
                         flags[r] = PROVED_BELOW
@@ -456,8 +456,8 @@ def _edge_jnds(verts, req_lo, req_hi, dst, pos, faces, vf_start, vf_count, pool,
                     extra = 1
                 g = guess[r]
                 if method == kernel.METHOD_FIRST_CROSSING and g >= REACH_GUESS_FRACTION * upper:
-                    _, fail, bmax = kernel._evaluate(kernel._BOUND, 0, 0.0, upper, pos[u], dirs, m, qs, lights, view,
-                                                     cam, model, csf_max, x_cert)
+                    _, fail, bmax, _ = kernel._evaluate(kernel._BOUND, 0, 0.0, upper, pos[u], dirs, m, qs, lights,
+                                                        view, cam, model, csf_max, x_cert)
                     if not fail and bmax < x_acc:
                         out[r] = upper
                         flags[r] = kernel.FLAG_AT_BOUND
