@@ -123,9 +123,9 @@ FIRST_STEP_OF_UPPER = 5e-4
 #: Secant steps of the step control's element solve (:func:`_element_solve`).
 ELEMENT_STEPS = 3
 #: The share of the room to the threshold ratio a step aims at (:func:`_first_crossing`): the step lands on its
-#: goal, so the bound is expected at ``x_c + GOAL_SHARE (x_t - x_c)``; below 1, so that it is not a coin flip
-#: whether rounding proves the step (1 made one of spot.obj's 17,568 edge JNDs differ by 0.25 % between the
-#: simplification's state and a Profiler of the same mesh, whose on-screen lengths differ by rounding).
+#: goal, so the bound is expected at ``x_c + GOAL_SHARE (x_t - x_c)``; below 1, so that whether a step is proved
+#: is not left to rounding (0.99 and 1 took the same evaluations within 0.13 % on samples of buste.off, bimba.off,
+#: horse.ply and its subdivision: 3.905 and 3.903 per vertex on 3,000 of the subdivision's vertices).
 GOAL_SHARE = 0.99
 
 # modes of _evaluate
