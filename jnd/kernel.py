@@ -624,7 +624,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 # Refined only where it can matter: a bound the step control can use (REFINE_FRACTION), and
                 # above the largest so far (the refined bound is below the cheap one, up to rounding, so it
                 # would change neither bmax nor fail; bmax >= x_cert only when fail is already set).
-                if xb >= REFINE_FRACTION * x_cert and xb * (1.0 + 1e-12) >= bmax and c0[j, l] >= 0.0:
+                if xb >= x_ref and xb * (1.0 + 1e-12) >= bmax and c0[j, l] >= 0.0:
                     cj = c0[j, l]
                     dcb = w_dcb[l]
                     if r < 2 and step > 0.0:
