@@ -190,14 +190,24 @@ def _curvature_terms(n0x, n0y, n0z, len0, n1x, n1y, n1z, len1, step):
 
 
 @numba.njit(cache=True, inline="always")
-def _length_px(px, py, pz, qx, qy, qz, view, focal_px, width_px, height_px):
-    """On-screen pixel length of segment p-q (see jnd.display.Camera.length_px, same rule)."""
-    pe0 = view[0, 0] * px + view[0, 1] * py + view[0, 2] * pz + view[0, 3]
-    pe1 = view[1, 0] * px + view[1, 1] * py + view[1, 2] * pz + view[1, 3]
-    pe2 = view[2, 0] * px + view[2, 1] * py + view[2, 2] * pz + view[2, 3]
-    qe0 = view[0, 0] * qx + view[0, 1] * qy + view[0, 2] * qz + view[0, 3]
-    qe1 = view[1, 0] * qx + view[1, 1] * qy + view[1, 2] * qz + view[1, 3]
-    qe2 = view[2, 0] * qx + view[2, 1] * qy + view[2, 2] * qz + view[2, 3]
+def _view_rows(view):
+    """The three rows of the (4, 4) view matrix that place a point in eye space, as tuples of numbers (what
+    :func:`_length_px` reads; an element's record, :func:`_element_record`, carries them instead of the array)."""
+    return ((view[0, 0], view[0, 1], view[0, 2], view[0, 3]), (view[1, 0], view[1, 1], view[1, 2], view[1, 3]),
+            (view[2, 0], view[2, 1], view[2, 2], view[2, 3]))
+
+
+@numba.njit(cache=True, inline="always")
+def _length_px(px, py, pz, qx, qy, qz, rows, focal_px, width_px, height_px):
+    """On-screen pixel length of segment p-q (see jnd.display.Camera.length_px, same rule); ``rows`` the view
+    matrix's (:func:`_view_rows`)."""
+    v0, v1, v2 = rows
+    pe0 = v0[0] * px + v0[1] * py + v0[2] * pz + v0[3]
+    pe1 = v1[0] * px + v1[1] * py + v1[2] * pz + v1[3]
+    pe2 = v2[0] * px + v2[1] * py + v2[2] * pz + v2[3]
+    qe0 = v0[0] * qx + v0[1] * qy + v0[2] * qz + v0[3]
+    qe1 = v1[0] * qx + v1[1] * qy + v1[2] * qz + v1[3]
+    qe2 = v2[0] * qx + v2[1] * qy + v2[2] * qz + v2[3]
     dp = -pe2
     dq = -qe2
     if dp <= 0.0 or dq <= 0.0:
@@ -459,25 +469,21 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     fail = False
     bmax = 0.0
     x_ref = REFINE_FRACTION * x_cert
-    q = np.empty((4, 3))
+    rows = _view_rows(view)
     for k in range(dirs.shape[0]):
         nx = vpos[0] + d1 * dirs[k, 0]
         ny = vpos[1] + d1 * dirs[k, 1]
         nz = vpos[2] + d1 * dirs[k, 2]
         for j in range(m):
-            for c in range(4):
-                q[c, 0] = quad[j, c, 0]
-                q[c, 1] = quad[j, c, 1]
-                q[c, 2] = quad[j, c, 2]
+            # the pair's corners e0, e1, a, b with the moving one displaced (numbers, not an array: no allocation)
             r = role[j]
-            q[r, 0] = nx
-            q[r, 1] = ny
-            q[r, 2] = nz
+            ex, ey, ez = (nx, ny, nz) if r == 0 else (quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2])
+            fx, fy, fz = (nx, ny, nz) if r == 1 else (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2])
+            gx, gy, gz = (nx, ny, nz) if r == 2 else (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2])
+            hx, hy, hz = (nx, ny, nz) if r == 3 else (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2])
             # Face A = (e0, e1, a), face B = (e1, e0, b).
-            ax, ay, az, lena = _cross_unit(q[1, 0] - q[0, 0], q[1, 1] - q[0, 1], q[1, 2] - q[0, 2],
-                                           q[2, 0] - q[0, 0], q[2, 1] - q[0, 1], q[2, 2] - q[0, 2])
-            bx, by, bz, lenb = _cross_unit(q[0, 0] - q[1, 0], q[0, 1] - q[1, 1], q[0, 2] - q[1, 2],
-                                           q[3, 0] - q[1, 0], q[3, 1] - q[1, 1], q[3, 2] - q[1, 2])
+            ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
+            bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
             if not (lena > 0.0 and lenb > 0.0):
                 # A face collapsed to a segment at this d: no normal, no contrast (and nothing proved).
                 if want_bound:
@@ -485,7 +491,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                     bmax = np.inf
                 continue
             # Eq. (12): convexity flip test on sgn(nA . (b - e0)).
-            side = ax * (q[3, 0] - q[0, 0]) + ay * (q[3, 1] - q[0, 1]) + az * (q[3, 2] - q[0, 2])
+            side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
             flip = side * sign0[j] < 0.0
             fsign = -1.0 if flip else 1.0  # delta_c = |c' - fsign c0|: c' + c0 after a flip (both >= 0)
             # Frequency: only the pairs whose opposite vertex moved change it (Eq. 10); the threshold
@@ -493,8 +499,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             sens = sens0[j]
             moved = False
             if r >= 2:
-                npx = _length_px(q[2, 0], q[2, 1], q[2, 2], q[3, 0], q[3, 1], q[3, 2], view, focal_px, width_px,
-                                 height_px)
+                npx = _length_px(gx, gy, gz, hx, hy, hz, rows, focal_px, width_px, height_px)
                 s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
                 if s_new > sens:
                     sens = s_new
@@ -657,56 +662,73 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
 
 
 @numba.njit(cache=True)
-def _element_ratio(d, arg, vpos, dirs, m, qs, lights, view, cam, model):
-    """``delta_c / T`` of one element at displacement ``d``: ``arg = (k m + j) L + l`` for direction ``k``,
-    pair ``j`` and light ``l`` (the element :func:`_evaluate` returns as its largest), with
-    :func:`_evaluate`'s arithmetic for it (the same number); -1 where a face of the pair collapses."""
-    quad, role, sign0, sens0, fixed_px, c0, inv_floor, inv_gain, gain, t0 = qs[:10]
-    a_, f0_, p_, k1, k2, s, b, beta = model
-    focal_px, width_px, height_px, px_per_degree = cam[0], cam[1], cam[2], cam[3]
+def _element_record(arg, vpos, dirs, m, qs, lights, view, cam, model):
+    """Element ``arg = (k m + j) L + l`` (direction ``k``, pair ``j``, light ``l``; what :func:`_evaluate` returns as
+    its largest) as a tuple of numbers: what its ratio at any displacement needs (:func:`_element_ratio_at`), gathered
+    once.  Compiled code counts a reference per array an evaluation indexes, per call, and that cost as much as an
+    element's arithmetic: evaluated from the record, the element solve indexes none."""
+    quad, role, sign0, sens0, c0, t0 = qs[0], qs[1], qs[2], qs[3], qs[5], qs[9]
     nl = lights.shape[1]
     l = arg % nl
     j = (arg // nl) % m
     k = arg // nl // m
-    r = role[j]
-    nx = vpos[0] + d * dirs[k, 0]
-    ny = vpos[1] + d * dirs[k, 1]
-    nz = vpos[2] + d * dirs[k, 2]
+    corners = ((quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2]), (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2]),
+               (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2]), (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2]))
+    return (role[j], (vpos[0], vpos[1], vpos[2]), (dirs[k, 0], dirs[k, 1], dirs[k, 2]), corners,
+            (sign0[j], sens0[j], c0[j, l], t0[j, l]), (lights[0, l], lights[1, l], lights[2, l]), _view_rows(view),
+            (cam[0], cam[1], cam[2], cam[3]), (model[0], model[1], model[2], model[3], model[4], model[5], model[6]))
+
+
+@numba.njit(cache=True)
+def _element_ratio_at(d, record):
+    """``delta_c / T`` of one element (its :func:`_element_record`) at displacement ``d``, with :func:`_evaluate`'s
+    arithmetic for it (the same number); -1 where a face of the pair collapses."""
+    r, (vx, vy, vz), (dx, dy, dz), corners, (sign0, sens0, cj, t0), (lx, ly, lz), rows, cam, model = record
+    focal_px, width_px, height_px, px_per_degree = cam
+    a_, f0_, p_, k1, k2, s, b = model
+    nx = vx + d * dx
+    ny = vy + d * dy
+    nz = vz + d * dz
     # the pair's corners e0, e1, a, b with the moving one displaced
-    ex, ey, ez = (nx, ny, nz) if r == 0 else (quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2])
-    fx, fy, fz = (nx, ny, nz) if r == 1 else (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2])
-    gx, gy, gz = (nx, ny, nz) if r == 2 else (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2])
-    hx, hy, hz = (nx, ny, nz) if r == 3 else (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2])
+    ex, ey, ez = (nx, ny, nz) if r == 0 else corners[0]
+    fx, fy, fz = (nx, ny, nz) if r == 1 else corners[1]
+    gx, gy, gz = (nx, ny, nz) if r == 2 else corners[2]
+    hx, hy, hz = (nx, ny, nz) if r == 3 else corners[3]
     ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
     bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
     if not (lena > 0.0 and lenb > 0.0):
         return -1.0
     side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
-    fsign = -1.0 if side * sign0[j] < 0.0 else 1.0
-    sens = sens0[j]
+    fsign = -1.0 if side * sign0 < 0.0 else 1.0
+    sens = sens0
     moved = False
     if r >= 2:
-        npx = _length_px(gx, gy, gz, hx, hy, hz, view, focal_px, width_px, height_px)
+        npx = _length_px(gx, gy, gz, hx, hy, hz, rows, focal_px, width_px, height_px)
         s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
         if s_new > sens:
             sens = s_new
             moved = True
-    la = _mx(lights[0, l] * ax + lights[1, l] * ay + lights[2, l] * az, 0.0)
-    lb = _mx(lights[0, l] * bx + lights[1, l] * by + lights[2, l] * bz, 0.0)
-    cj = c0[j, l]
+    la = _mx(lx * ax + ly * ay + lz * az, 0.0)
+    lb = _mx(lx * bx + ly * by + lz * bz, 0.0)
     dc = _ab(_ab(la - lb) / _mx(la + lb, 1e-300) - fsign * cj)
-    if moved or t0[j, l] < 0.0:
+    if moved or t0 < 0.0:
         return dc / (_masking(cj * sens, k1, k2, s, b) / sens)
-    return dc / t0[j, l]
+    return dc / t0
 
 
 @numba.njit(cache=True)
-def _element_solve(t1, x1, x_aim, arg, vpos, dirs, m, qs, lights, view, cam, model):
-    """The displacement at which the element ``arg`` (:func:`_element_ratio`), whose ratio is ``x1`` at ``t1``,
-    reaches ``x_aim``: :data:`ELEMENT_STEPS` secant steps on its own ratio from the origin (where it is 0) and
-    ``t1``, each on the quadratic through the origin and the two latest points (:func:`_quadratic_solve`); -1
-    where they fail.  A fixed number of steps, not a tolerance, so that the result moves smoothly with its inputs
-    (a stopping rule would turn their rounding into a step's worth of difference)."""
+def _element_ratio(d, arg, vpos, dirs, m, qs, lights, view, cam, model):
+    """``delta_c / T`` of element ``arg`` (:func:`_element_record`) at displacement ``d``."""
+    return _element_ratio_at(d, _element_record(arg, vpos, dirs, m, qs, lights, view, cam, model))
+
+
+@numba.njit(cache=True)
+def _element_solve(t1, x1, x_aim, record):
+    """The displacement at which an element (its :func:`_element_record`), whose ratio is ``x1`` at ``t1``, reaches
+    ``x_aim``: :data:`ELEMENT_STEPS` secant steps on its own ratio (:func:`_element_ratio_at`) from the origin (where
+    it is 0) and ``t1``, each on the quadratic through the origin and the two latest points
+    (:func:`_quadratic_solve`); -1 where they fail.  A fixed number of steps, not a tolerance, so that the result
+    moves smoothly with its inputs (a stopping rule would turn their rounding into a step's worth of difference)."""
     t_a = 0.0
     x_a = 0.0
     t_b = t1
@@ -722,7 +744,7 @@ def _element_solve(t1, x1, x_aim, arg, vpos, dirs, m, qs, lights, view, cam, mod
             t_new = t_b * x_aim / x_b
         if not (t_new > 0.0 and t_new < np.inf):
             return -1.0
-        x_new = _element_ratio(t_new, arg, vpos, dirs, m, qs, lights, view, cam, model)
+        x_new = _element_ratio_at(t_new, record)
         if x_new < 0.0:
             return -1.0
         if x_new == x_aim:
@@ -946,7 +968,7 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
                 t_try = tb * 100.0
         if arg1 >= 0 and x1 > 0.0 and not plateau:
             # rather: where the latest evaluation's largest element reaches the goal
-            t_elem = _element_solve(t1, x1, goal, arg1, vpos, dirs, m, qs, lights, view, cam, model)
+            t_elem = _element_solve(t1, x1, goal, _element_record(arg1, vpos, dirs, m, qs, lights, view, cam, model))
             if t_elem > t_c * (1.0 + 1e-6) and not (t_hi > 0.0 and t_elem >= t_hi):
                 t_try = t_elem
         if t_hi > 0.0 and t_try - t_c < 0.02 * (t_hi - t_c):

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _aot
+from ._threads import concurrently
 from .mesh import Mesh
 from .topology import EdgeMap, edge_map, merge_vertices
 
@@ -114,6 +115,44 @@ class Orientation:
                 "(--keep-orientation keeps the file's winding)")
 
 
+def _parity_classes(vf: np.ndarray, nu: int) -> tuple:
+    """``(edge map, root, flip_raw (bool), conflict, fa)`` of faces ``vf`` (no repeated index; ``nu`` vertices): each
+    face's component (its root face) and whether it must flip to agree with the root, along the manifold edges
+    (``fa`` the first face of each, ``conflict`` the edges whose faces cannot agree)."""
+    emap = edge_map(vf, nu)
+    u, order, start, count = emap.u, emap.order, emap.start, emap.count
+    two = start[count == 2]
+    h1, h2 = order[two], order[two + 1]
+    same = (u[h1] == u[h2]).astype(np.int64)  # both traverse the edge the same way
+    fa = h1 // 3
+    del h1
+    fb = h2 // 3
+    del h2
+    root, flip_raw, conflict = _aot.function("union_with_parity")(vf.shape[0], fa, fb, same)
+    return emap, root, flip_raw.astype(bool), conflict, fa
+
+
+def _signed_volumes(merge, vf: np.ndarray) -> np.ndarray:
+    """(k,) six times the signed volume of the tetrahedron of each face ``vf`` and the centre of the bounding box, in
+    coordinates divided by the half-extent (the sign of a closed surface's volume does not depend on the reference
+    point, nor on a positive scale: the centre keeps the products small for a model far from the origin, and the
+    scale keeps the cubes in range for any finite model, where 1e200 would overflow a cube)."""
+    pos = merge.positions
+    lo, hi = merge.bounds()
+    centre = lo / 2.0 + hi / 2.0
+    scale = float(np.max(hi / 2.0 - lo / 2.0))
+    scale = scale if np.isfinite(scale) and scale > 0.0 else 1.0
+    k = vf.shape[0]
+    det = np.empty(k)
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite extents: the geometry check names them
+        for s in range(0, k, _CHUNK):  # in chunks: a few MiB of temporaries whatever the mesh
+            p0, p1, p2 = ((pos[vf[s:s + _CHUNK, j]] - centre) / scale for j in range(3))
+            det[s:s + _CHUNK] = (p0[:, 0] * (p1[:, 1] * p2[:, 2] - p1[:, 2] * p2[:, 1])
+                                 + p0[:, 1] * (p1[:, 2] * p2[:, 0] - p1[:, 0] * p2[:, 2])
+                                 + p0[:, 2] * (p1[:, 0] * p2[:, 1] - p1[:, 1] * p2[:, 0]))
+    return det
+
+
 def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     """Which faces of ``mesh`` to flip: ``(flip (m,) bool, report)`` (see the module docstring)."""
     merge = merge_vertices(mesh)
@@ -125,18 +164,10 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     valid = np.flatnonzero(~repeated)
     vf = mf if valid.size == m else mf[valid]
     k = vf.shape[0]
-    emap = edge_map(vf, nu)
-    u, order, start, count = emap.u, emap.order, emap.start, emap.count
-    two = start[count == 2]
-    h1, h2 = order[two], order[two + 1]
-    same = (u[h1] == u[h2]).astype(np.int64)  # both traverse the edge the same way
-    fa = h1 // 3
-    del h1
-    fb = h2 // 3
-    del h2
-    root, flip_raw, conflict = _aot.function("union_with_parity")(k, fa, fb, same)
-    del fb, same
-    flip_raw = flip_raw.astype(bool)
+    # the faces' parity classes, and (for step 2) their signed volumes: independent, so at once (jnd._threads)
+    (emap, root, flip_raw, conflict, fa), det = concurrently(lambda: _parity_classes(vf, nu),
+                                                             lambda: _signed_volumes(merge, vf))
+    order, count = emap.order, emap.count
 
     # Components, their sizes and which ones are closed or non-orientable.
     # Components numbered by their root (the lowest face index, root[r] == r), as np.unique(root) would.
@@ -162,25 +193,9 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     flip[nonorientable[comp]] = False
     rewound = np.bincount(comp, weights=flip, minlength=n_comp) > 0
 
-    # Step 2: closed components with a negative signed volume turn outward.  The volume of a closed
-    # surface does not depend on the reference point; the centre of the bounding box keeps the
-    # products small for a model far from the origin.
+    # Step 2: closed components with a negative signed volume (_signed_volumes) turn outward.
     inward = np.zeros(n_comp, dtype=bool)
     if closed.any():
-        # The sign of the volume does not change with a positive scale either: coordinates divided by the
-        # half-extent keep the cubes in range for any finite model (1e200 overflows a cube otherwise).
-        pos = merge.positions
-        lo, hi = merge.bounds()
-        centre = lo / 2.0 + hi / 2.0
-        scale = float(np.max(hi / 2.0 - lo / 2.0))
-        scale = scale if np.isfinite(scale) and scale > 0.0 else 1.0
-        det = np.empty(k)
-        with np.errstate(over="ignore", invalid="ignore"):  # non-finite extents: the geometry check names them
-            for s in range(0, k, _CHUNK):  # in chunks: a few MiB of temporaries whatever the mesh
-                p0, p1, p2 = ((pos[vf[s:s + _CHUNK, j]] - centre) / scale for j in range(3))
-                det[s:s + _CHUNK] = (p0[:, 0] * (p1[:, 1] * p2[:, 2] - p1[:, 2] * p2[:, 1])
-                                     + p0[:, 1] * (p1[:, 2] * p2[:, 0] - p1[:, 0] * p2[:, 2])
-                                     + p0[:, 2] * (p1[:, 0] * p2[:, 1] - p1[:, 1] * p2[:, 0]))
         det[flip] = -det[flip]
         volume = np.bincount(comp, weights=det, minlength=n_comp)
         inward = closed & (volume < 0)

@@ -44,6 +44,7 @@ from .lighting import (DEFAULT_LIGHT_BAND, DEFAULT_N_LIGHTS, MIN_ALPHA_BAR, Inde
 from .mesh import DIAGONAL_RANGE, MIN_EXTENT_TO_COORDINATE, Mesh, check_geometry, load_mesh  # noqa: F401  (re-exported)
 from .perception import PerceptualModel
 from .search import SearchOptions
+from ._threads import concurrently
 from .topology import Topology, build_topology
 
 _SEARCH_METHODS = {"first-crossing": kernel_flags.METHOD_FIRST_CROSSING, "bisection": kernel_flags.METHOD_BISECTION}
@@ -315,27 +316,34 @@ class Profiler:
         )
         self.model = model or PerceptualModel()
         topo = self.topology
-        self._na0, self._nb0 = topo.pair_normals()
-        pos = topo.positions
-        px, depth = self.camera.project_px(pos)  # each vertex projected once, for every pair and the test below
-        f0 = self._pair_frequencies(projected=(px, depth))
-        del px
-        self._sens0 = np.ascontiguousarray(self.model.csf(f0))
-        del f0  # recomputed by pair_frequency_cpd when asked: the search needs the sensitivities only
+        # three independent array pipelines, at once (jnd._threads)
+        normals, sensitivities, frames = concurrently(topo.pair_normals, self._initial_sensitivities,
+                                                      lambda: vertex_frames(topo))
+        self._na0, self._nb0 = normals
         #: (nu,) bool: merged vertices behind the camera (or in its plane).
-        self.behind_camera = depth <= 0.0
-        del depth
-        # A pair counts only with its four corners in front of the camera: encoded as a negative
-        # sensitivity, which the kernel treats as "does not count".
-        if np.any(self.behind_camera):
-            hidden = self.behind_camera[topo.pairs].any(axis=1)
-            self._sens0[hidden] = -1.0
-        self._normals, self._t1, self._t2 = vertex_frames(topo)
+        self._sens0, self.behind_camera = sensitivities
+        self._normals, self._t1, self._t2 = frames
         self._view = np.ascontiguousarray(self.camera.view_matrix())
         self._cam = np.array([self.camera.focal_px, *self.camera.viewport_px, self.display.pixels_per_degree], float)
         self._model = np.array(self.model.as_tuple(), float)
         self._csf_max = csf_upper_bound(self.model, self.display.nyquist_cpd)
         self._max_pairs = int(np.diff(topo.vertex_ptr).max()) if topo.n_vertices else 0
+
+    def _initial_sensitivities(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(sens0 (p,), behind_camera (nu,))``: the CSF at every pair's undisplaced frequency (Eq. 6), -1 for a
+        pair that does not count, and which merged vertices are behind the camera (or in its plane)."""
+        topo = self.topology
+        px, depth = self.camera.project_px(topo.positions)  # each vertex projected once, for every pair and the test
+        f0 = self._pair_frequencies(projected=(px, depth))
+        del px
+        sens0 = np.ascontiguousarray(self.model.csf(f0))
+        del f0  # recomputed by pair_frequency_cpd when asked: the search needs the sensitivities only
+        behind = depth <= 0.0
+        # A pair counts only with its four corners in front of the camera: encoded as a negative
+        # sensitivity, which the kernel treats as "does not count".
+        if np.any(behind):
+            sens0[behind[topo.pairs].any(axis=1)] = -1.0
+        return sens0, behind
 
     def _pair_frequencies(self, *, projected=None) -> np.ndarray:
         topo = self.topology

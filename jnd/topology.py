@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._threads import concurrently
 from .errors import MeshError
 from .mesh import Mesh
 
@@ -467,6 +468,75 @@ def merge_vertices(mesh: Mesh) -> VertexMerge:
     return result
 
 
+def _pairs_and_incidence(emap: EdgeMap | None, gfaces: np.ndarray, nu: int, source) -> tuple:
+    """The face pairs of faces ``gfaces`` (merged indices, ``nu`` vertices; ``emap`` their edge map, or None to build
+    it) and their incidence: ``(pairs (p, 4) int32, pairing counts, reference_neighbour, vertex_ptr, vertex_pair,
+    vertex_role)`` (see :class:`Topology`)."""
+    if emap is None:
+        emap = edge_map(gfaces, nu)
+    pairing = _pairing(emap, gfaces, with_faces=False)
+    n_pairs = pairing.pairs.shape[0]
+    if 4 * n_pairs >= 2**31:  # 536 million pairs: far beyond the memory limit (jnd.profiler.MEMORY_LIMIT_BYTES)
+        raise MeshError(f"{source}: {n_pairs} face pairs; at most {2**31 // 4 - 1} can be indexed")
+    pairs = pairing.pairs.astype(np.int32)  # vertex indices < nu < 2**31
+
+    # Lowest-index neighbour of each vertex, from the edges (lo, hi) sorted by lo then hi: a vertex's
+    # lowest higher neighbour is the hi of its first edge as lo; lower neighbours come through minimum.at.
+    ref = np.full(nu, np.iinfo(np.int64).max, dtype=np.int64)
+    if emap.keys.size:
+        lo, hi = np.divmod(emap.keys, max(emap.n_vertices, 1))
+        head = np.concatenate(([True], lo[1:] != lo[:-1]))
+        ref[lo[head]] = hi[head]
+        np.minimum.at(ref, hi, lo)
+        del lo, hi, head
+    ref[ref == np.iinfo(np.int64).max] = -1
+
+    # Vertex -> pairs incidence (each pair affects its four vertices), role-major within a vertex.
+    inc_vertex = pairing.pairs.T.ravel()  # role-major: all e0, then e1, a, b (a copy, sorted in place below)
+    pairing_counts = {key: getattr(pairing, key) for key in
+                      ("boundary_edges", "nonmanifold_edges", "inconsistent_edges", "folded_pairs")}
+    del pairing
+    vertex_ptr = np.zeros(nu + 1, dtype=np.int64)
+    np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
+    incidence = _sort_keys_in_place(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
+    del inc_vertex
+    if n_pairs:
+        vertex_role = (incidence // n_pairs).astype(np.int8)
+        np.remainder(incidence, n_pairs, out=incidence)  # = incidence - role * n_pairs (non-negative)
+    else:
+        vertex_role = np.zeros(0, dtype=np.int8)
+    vertex_pair = incidence.astype(np.int32)  # < n_pairs < 2**29 (checked above)
+    return pairs, pairing_counts, ref, vertex_ptr, vertex_pair, vertex_role
+
+
+def _normals_and_alpha_bar(gfaces: np.ndarray, gcross: np.ndarray, garea2: np.ndarray, nu: int) -> tuple:
+    """``(vertex_normals (nu, 3), alpha_bar (nu,))`` of faces ``gfaces`` from their cross products ``gcross``
+    (overwritten) and those's lengths ``garea2``: area-weighted unit vertex normals, and pi/2 - the mean angle between
+    a vertex's normal and its faces' normals (pi/2 without a face)."""
+    # the vertex normals from the unnormalised cross products, then the unit face normals in place: gcross / garea2,
+    # the same numbers without another (m, 3) array (Topology.face_normals recomputes them if asked)
+    vertex_normals = _normalise(_corner_sums(gfaces, gcross, nu))
+    m = gfaces.shape[0]
+    for s in range(0, m, _CHUNK):
+        gcross[s:s + _CHUNK] /= garea2[s:s + _CHUNK, None]
+    unit_face_normals = gcross
+    corner_v = gfaces.ravel()
+    cosang = np.empty((m, 3))
+    for s in range(0, m, _CHUNK):
+        g, u = gfaces[s:s + _CHUNK], unit_face_normals[s:s + _CHUNK]
+        for k in range(3):  # the corners face by face, as gfaces.ravel() lists them
+            cosang[s:s + _CHUNK, k] = np.sum(vertex_normals[g[:, k]] * u, axis=1)
+    cosang = cosang.ravel()
+    np.clip(cosang, -1.0, 1.0, out=cosang)
+    np.arccos(cosang, out=cosang)
+    ang_sum = np.bincount(corner_v, weights=cosang, minlength=nu)
+    del cosang
+    deg = np.bincount(corner_v, minlength=nu)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha_bar = np.where(deg > 0, np.pi / 2 - ang_sum / np.maximum(deg, 1), np.pi / 2)
+    return vertex_normals, alpha_bar
+
+
 def build_topology(mesh: Mesh) -> Topology:
     """Merge duplicate vertices, drop degenerate faces, and build the face pairs and vertex incidence.
 
@@ -509,77 +579,23 @@ def build_topology(mesh: Mesh) -> Topology:
     gcross = cross if all_good else cross[good]
     garea2 = double_area if all_good else double_area[good]
     del cross, double_area
-    m = gfaces.shape[0]
-
-    # Area-weighted vertex normals (from the unnormalised cross products), then the unit face
-    # normals in place: gcross / garea2, the same numbers without another (m, 3) array.
-    vertex_normals = _normalise(_corner_sums(gfaces, gcross, nu))
-    for s in range(0, m, _CHUNK):
-        gcross[s:s + _CHUNK] /= garea2[s:s + _CHUNK, None]
-    unit_face_normals = gcross
-    del gcross, garea2
 
     cached = mesh.__dict__.pop("_edge_map_valid", None)  # from jnd.orientation (faces without repeated indices); used once
-    emap = cached if cached is not None and np.array_equal(degenerate, repeated) else edge_map(gfaces, nu)
+    emap = cached if cached is not None and np.array_equal(degenerate, repeated) else None  # None: built below
     del cached, repeated, good
-    pairing = _pairing(emap, gfaces, with_faces=False)
-    n_pairs = pairing.pairs.shape[0]
-    if 4 * n_pairs >= 2**31:  # 536 million pairs: far beyond the memory limit (jnd.profiler.MEMORY_LIMIT_BYTES)
-        raise MeshError(f"{mesh.source}: {n_pairs} face pairs; at most {2**31 // 4 - 1} can be indexed")
-    pairs = pairing.pairs.astype(np.int32)  # vertex indices < nu < 2**31
-
-    # Lowest-index neighbour of each vertex, from the edges (lo, hi) sorted by lo then hi: a vertex's
-    # lowest higher neighbour is the hi of its first edge as lo; lower neighbours come through minimum.at.
-    ref = np.full(nu, np.iinfo(np.int64).max, dtype=np.int64)
-    if emap.keys.size:
-        lo, hi = np.divmod(emap.keys, max(emap.n_vertices, 1))
-        head = np.concatenate(([True], lo[1:] != lo[:-1]))
-        ref[lo[head]] = hi[head]
-        np.minimum.at(ref, hi, lo)
-        del lo, hi, head
-    ref[ref == np.iinfo(np.int64).max] = -1
-    del emap
-
-    # Vertex -> pairs incidence (each pair affects its four vertices), role-major within a vertex.
-    inc_vertex = pairing.pairs.T.ravel()  # role-major: all e0, then e1, a, b (a copy, sorted in place below)
-    pairing_counts = {key: getattr(pairing, key) for key in
-                      ("boundary_edges", "nonmanifold_edges", "inconsistent_edges", "folded_pairs")}
-    del pairing
-    vertex_ptr = np.zeros(nu + 1, dtype=np.int64)
-    np.cumsum(np.bincount(inc_vertex, minlength=nu), out=vertex_ptr[1:])
-    incidence = _sort_keys_in_place(inc_vertex, max(nu, 1))  # incidence index = role * n_pairs + pair
-    del inc_vertex
-    if n_pairs:
-        vertex_role = (incidence // n_pairs).astype(np.int8)
-        np.remainder(incidence, n_pairs, out=incidence)  # = incidence - role * n_pairs (non-negative)
-    else:
-        vertex_role = np.zeros(0, dtype=np.int8)
-    vertex_pair = incidence.astype(np.int32)  # < n_pairs < 2**29 (checked above)
-    del incidence
-
-    # alpha_bar: pi/2 - the mean angle between a vertex's normal and its faces' normals.
-    corner_v = gfaces.ravel()
-    cosang = np.empty((m, 3))
-    for s in range(0, m, _CHUNK):
-        g, u = gfaces[s:s + _CHUNK], unit_face_normals[s:s + _CHUNK]
-        for k in range(3):  # the corners face by face, as gfaces.ravel() lists them
-            cosang[s:s + _CHUNK, k] = np.sum(vertex_normals[g[:, k]] * u, axis=1)
-    del unit_face_normals  # Topology.face_normals recomputes them if asked (the same numbers)
-    cosang = cosang.ravel()
-    np.clip(cosang, -1.0, 1.0, out=cosang)
-    np.arccos(cosang, out=cosang)
-    ang_sum = np.bincount(corner_v, weights=cosang, minlength=nu)
-    del cosang
-    deg = np.bincount(corner_v, minlength=nu)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        alpha_bar = np.where(deg > 0, np.pi / 2 - ang_sum / np.maximum(deg, 1), np.pi / 2)
+    # The face pairs with the vertex incidence, and the vertex normals with each vertex's alpha_bar: independent, so
+    # at once (jnd._threads).
+    (pairs, pairing_counts, ref, vertex_ptr, vertex_pair, vertex_role), (vertex_normals, alpha_bar) = concurrently(
+        lambda: _pairs_and_incidence(emap, gfaces, nu, mesh.source),
+        lambda: _normals_and_alpha_bar(gfaces, gcross, garea2, nu))
+    del emap, gcross, garea2
 
     counts = {
         "unreferenced_vertices": int(n_file - merge.n_referenced),
         "merged_vertices": int(merge.n_referenced - nu),
         "degenerate_faces": int(degenerate.sum()),
         **pairing_counts,
-        "pairs": int(n_pairs),
+        "pairs": int(pairs.shape[0]),
     }
     topology = Topology(
         positions=positions,

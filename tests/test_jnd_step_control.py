@@ -148,7 +148,7 @@ def test_element_solve_finds_where_the_element_reaches_its_aim(mesh_path):
     t1 = 0.4 * jnd
     x1, _, _, arg = kernel._evaluate(kernel._VALUE, 0, 0.0, t1, vpos, dirs, m, qs, lights, *args, 0.0, 0.0)
     for aim in (0.5 * x1, 2.0 * x1, 2.5 * x1):
-        t = kernel._element_solve(t1, x1, aim, arg, vpos, dirs, m, qs, lights, *args)
+        t = kernel._element_solve(t1, x1, aim, kernel._element_record(arg, vpos, dirs, m, qs, lights, *args))
         assert t > 0.0
         x = kernel._element_ratio(t, arg, vpos, dirs, m, qs, lights, *args)
         # close to the aim on the element's own ratio after ELEMENT_STEPS (3) secant steps on the quadratic through

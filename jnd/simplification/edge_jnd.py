@@ -338,12 +338,13 @@ def _vertex_pairs(u, fs, pos, faces, vf_start, vf_count, pool, view, cam, model)
     nb0 = np.empty((w, 3))
     sens0 = np.empty(w)
     a_, f0_, p_ = model[0], model[1], model[2]
+    rows = kernel._view_rows(view)
     for j in range(w):
         e0, e1, a, b = pairs[j, 0], pairs[j, 1], pairs[j, 2], pairs[j, 3]
         _unit_normal(pos, e0, e1, a, na0[j])  # face A = (e0, e1, a), as Topology.pair_normals
         _unit_normal(pos, e1, e0, b, nb0[j])  # face B = (e1, e0, b)
-        px = kernel._length_px(pos[a, 0], pos[a, 1], pos[a, 2], pos[b, 0], pos[b, 1], pos[b, 2], view, cam[0],
-                               cam[1], cam[2])
+        px = kernel._length_px(pos[a, 0], pos[a, 1], pos[a, 2], pos[b, 0], pos[b, 1], pos[b, 2], rows, cam[0], cam[1],
+                               cam[2])
         sens0[j] = kernel._csf(cam[3] / max(px, 2.0), a_, f0_, p_)  # Display.cycles_per_degree, then the CSF
         for c in range(4):  # a corner behind the camera: the pair does not count (as Profiler.behind_camera)
             if kernel._project(pos[pairs[j, c], 0], pos[pairs[j, c], 1], pos[pairs[j, c], 2], view, cam[0], cam[1],
