@@ -665,8 +665,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
 def _element_record(arg, vpos, dirs, m, qs, lights, view, cam, model):
     """Element ``arg = (k m + j) L + l`` (direction ``k``, pair ``j``, light ``l``; what :func:`_evaluate` returns as
     its largest) as a tuple of numbers: what its ratio at any displacement needs (:func:`_element_ratio_at`), gathered
-    once.  Compiled code counts a reference per array an evaluation indexes, per call, and that cost as much as an
-    element's arithmetic: evaluated from the record, the element solve indexes none."""
+    once.  Compiled code counts references to the arrays a call is passed or unpacks, every call; evaluated from the
+    record, the element solve touches none (measured, search of 3,000 horse.ply vertices with 64 lights: reference
+    counting 11.2 M -> 6.4 M instructions, the whole search 681.6 M -> 654.2 M; perf of the 775,730-vertex profile
+    before: reference counting 7 % of its samples)."""
     quad, role, sign0, sens0, c0, t0 = qs[0], qs[1], qs[2], qs[3], qs[5], qs[9]
     nl = lights.shape[1]
     l = arg % nl
