@@ -11,7 +11,8 @@ Rows
 - The 10^6-vertex class: horse.ply subdivided twice (775,730 vertices, built here and written as a
   binary PLY), ``jndlab profile BIG.ply --light independent --lights 64``: whole-process wall and peak
   resident memory (budgets 15 s and 1 GiB); the loading + orientation + topology part is timed on
-  its own in another process (load_mesh and the Profiler's set-up, no search).
+  its own in another process (load_mesh and the Profiler's set-up, no search; CPU seconds of every thread, since
+  the set-up's independent pipelines run at once, jnd/_threads.py).
 
 Every case runs in a fresh process (peak memory is that process's own).  Wall times depend on the
 load of the machine (the load average is printed with them); the CPU seconds of each process (user +
@@ -131,9 +132,10 @@ def main() -> None:
         print(f"(built {big.name}: horse.ply subdivided twice, in {time.perf_counter() - t:.1f} s)")
         setup = json.loads(subprocess.run([sys.executable, "-c", SETUP, str(big)], capture_output=True, text=True,
                                           check=True).stdout)
-        print(f"  CPU seconds: imports {setup['imports_s']:.2f}, loading + orientation {setup['load_orient_s']:.2f}, "
-              f"topology {setup['topology_s']:.2f}, Profiler set-up (the same topology, built once per mesh; pair normals, "
-              f"frequencies, frames) {setup['profiler_setup_s']:.2f} (reoriented: {setup['reoriented']})")
+        print(f"  CPU seconds (every thread's): imports {setup['imports_s']:.2f}, loading + orientation "
+              f"{setup['load_orient_s']:.2f}, topology {setup['topology_s']:.2f}, Profiler set-up (the same topology, "
+              f"built once per mesh; pair normals, frequencies, frames) {setup['profiler_setup_s']:.2f} "
+              f"(reoriented: {setup['reoriented']})")
         r = measure([jndlab, "profile", big, "-o", tmp / "big.npy", "--light", "independent", "--lights", "64"])
         _row("775,730 vertices, independent, 64 lights: whole process", r["wall_s"], "s", 15, r["cpu_s"])
         _row("775,730 vertices, independent, 64 lights: peak memory", r["peak_mib"], "MiB", 1024)

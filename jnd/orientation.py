@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _aot
+from ._forked import worker_count
 from ._threads import concurrently
 from .mesh import Mesh
 from .topology import EdgeMap, edge_map, merge_vertices
@@ -164,9 +165,13 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     valid = np.flatnonzero(~repeated)
     vf = mf if valid.size == m else mf[valid]
     k = vf.shape[0]
-    # the faces' parity classes, and (for step 2) their signed volumes: independent, so at once (jnd._threads)
-    (emap, root, flip_raw, conflict, fa), det = concurrently(lambda: _parity_classes(vf, nu),
-                                                             lambda: _signed_volumes(merge, vf))
+    # the faces' parity classes, and (for step 2) their signed volumes: independent, so at once on a second core
+    # (jnd._threads), before it is known whether a component is closed and needs them; on one core, only then
+    if worker_count() > 1:
+        (emap, root, flip_raw, conflict, fa), det = concurrently(lambda: _parity_classes(vf, nu),
+                                                                 lambda: _signed_volumes(merge, vf))
+    else:
+        (emap, root, flip_raw, conflict, fa), det = _parity_classes(vf, nu), None
     order, count = emap.order, emap.count
 
     # Components, their sizes and which ones are closed or non-orientable.
@@ -196,6 +201,8 @@ def orientation_flips(mesh: Mesh) -> tuple[np.ndarray, Orientation]:
     # Step 2: closed components with a negative signed volume (_signed_volumes) turn outward.
     inward = np.zeros(n_comp, dtype=bool)
     if closed.any():
+        if det is None:
+            det = _signed_volumes(merge, vf)
         det[flip] = -det[flip]
         volume = np.bincount(comp, weights=det, minlength=n_comp)
         inward = closed & (volume < 0)

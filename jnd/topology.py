@@ -511,7 +511,7 @@ def _pairs_and_incidence(emap: EdgeMap | None, gfaces: np.ndarray, nu: int, sour
 
 def _normals_and_alpha_bar(gfaces: np.ndarray, gcross: np.ndarray, garea2: np.ndarray, nu: int) -> tuple:
     """``(vertex_normals (nu, 3), alpha_bar (nu,))`` of faces ``gfaces`` from their cross products ``gcross``
-    (overwritten) and those's lengths ``garea2``: area-weighted unit vertex normals, and pi/2 - the mean angle between
+    (overwritten) and their lengths ``garea2``: area-weighted unit vertex normals, and pi/2 - the mean angle between
     a vertex's normal and its faces' normals (pi/2 without a face)."""
     # the vertex normals from the unnormalised cross products, then the unit face normals in place: gcross / garea2,
     # the same numbers without another (m, 3) array (Topology.face_normals recomputes them if asked)

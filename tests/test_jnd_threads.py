@@ -58,3 +58,30 @@ def test_the_profilers_set_up_at_once_equals_each_pipeline_alone(mesh_path):
     assert np.array_equal(prof._sens0, sens0) and np.array_equal(prof.behind_camera, behind)
     for got, alone in zip((prof._normals, prof._t1, prof._t2), vertex_frames(topo)):
         assert np.array_equal(got, alone)
+
+
+ONE_CORE = r"""
+import sys, numpy as np
+from jnd._forked import worker_count
+from jnd.mesh import load_mesh
+assert worker_count() == 1
+mesh = load_mesh(sys.argv[1])
+np.save(sys.argv[2], mesh.faces)
+print(mesh.orientation.faces_flipped, mesh.orientation.inverted_components)
+"""
+
+
+@pytest.mark.parametrize("name", ["horse.ply", "stanford-bunny.obj"])  # closed and wound inward; open
+def test_orientation_on_one_core_flips_the_same_faces(mesh_path, tmp_path, name):
+    # one core: the signed volumes are computed only once a closed component needs them, after the parity classes
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "faces.npy"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    run = subprocess.run([sys.executable, "-c", ONE_CORE, str(mesh_path(name)), str(out)], env=env,
+                         capture_output=True, text=True, check=True)
+    here = load_mesh(mesh_path(name))
+    assert run.stdout.split() == [str(here.orientation.faces_flipped), str(here.orientation.inverted_components)]
+    assert np.array_equal(np.load(out), here.faces)
