@@ -222,6 +222,37 @@ def _length_px(px, py, pz, qx, qy, qz, rows, focal_px, width_px, height_px):
 
 
 @numba.njit(cache=True, inline="always")
+def _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows, cam, a_, f0_, p_):
+    """A face pair whose corner of role ``r`` (0-3: e0, e1, a, b) moved to ``(nx, ny, nz)``; ``corners`` its four
+    corners before, as 3-tuples.  Returns ``(ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved)``: the unit
+    normals and cross-product lengths of face A = (e0, e1, a) and face B = (e1, e0, b); where both are > 0 also
+    the convexity flip (Eq. 12, the sign of ``nA . (b - e0)`` against the initial ``sign0``) and the sensitivity
+    the threshold uses: the more sensitive of the initial ``sens0`` and the new frequency's (Eq. 10; only the pairs
+    whose opposite vertex moved change it), ``moved`` when the new one is.  :func:`_evaluate` and
+    :func:`_element_ratio_at` share it, so that the element solve's ratio is the evaluation's number."""
+    ex, ey, ez = (nx, ny, nz) if r == 0 else corners[0]
+    fx, fy, fz = (nx, ny, nz) if r == 1 else corners[1]
+    gx, gy, gz = (nx, ny, nz) if r == 2 else corners[2]
+    hx, hy, hz = (nx, ny, nz) if r == 3 else corners[3]
+    ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
+    bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
+    sens = sens0
+    if not (lena > 0.0 and lenb > 0.0):
+        return ax, ay, az, lena, bx, by, bz, lenb, False, sens, False  # a face collapsed to a segment
+    side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
+    flip = side * sign0 < 0.0
+    moved = False
+    if r >= 2:
+        focal_px, width_px, height_px, px_per_degree = cam
+        npx = _length_px(gx, gy, gz, hx, hy, hz, rows, focal_px, width_px, height_px)
+        s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
+        if s_new > sens:
+            sens = s_new
+            moved = True
+    return ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved
+
+
+@numba.njit(cache=True, inline="always")
 def _project(x, y, z, view, focal_px, width_px, height_px):
     """Pixel coordinates and depth of a model point (depth <= 0: behind the camera, pixels undefined)."""
     ex = view[0, 0] * x + view[0, 1] * y + view[0, 2] * z + view[0, 3]
@@ -470,40 +501,26 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     bmax = 0.0
     x_ref = REFINE_FRACTION * x_cert
     rows = _view_rows(view)
+    cam4 = (focal_px, width_px, height_px, px_per_degree)
     for k in range(dirs.shape[0]):
         nx = vpos[0] + d1 * dirs[k, 0]
         ny = vpos[1] + d1 * dirs[k, 1]
         nz = vpos[2] + d1 * dirs[k, 2]
         for j in range(m):
-            # the pair's corners e0, e1, a, b with the moving one displaced (numbers, not an array: no allocation)
             r = role[j]
-            ex, ey, ez = (nx, ny, nz) if r == 0 else (quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2])
-            fx, fy, fz = (nx, ny, nz) if r == 1 else (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2])
-            gx, gy, gz = (nx, ny, nz) if r == 2 else (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2])
-            hx, hy, hz = (nx, ny, nz) if r == 3 else (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2])
-            # Face A = (e0, e1, a), face B = (e1, e0, b).
-            ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
-            bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
+            # the pair's corners as numbers, not an array (no allocation); face A = (e0, e1, a), face B = (e1, e0, b)
+            corners = ((quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2]), (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2]),
+                       (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2]), (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2]))
+            ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved = _displaced_pair(
+                r, nx, ny, nz, corners, sign0[j], sens0[j], rows, cam4, a_, f0_, p_)
             if not (lena > 0.0 and lenb > 0.0):
                 # A face collapsed to a segment at this d: no normal, no contrast (and nothing proved).
                 if want_bound:
                     fail = True
                     bmax = np.inf
                 continue
-            # Eq. (12): convexity flip test on sgn(nA . (b - e0)).
-            side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
-            flip = side * sign0[j] < 0.0
             fsign = -1.0 if flip else 1.0  # delta_c = |c' - fsign c0|: c' + c0 after a flip (both >= 0)
-            # Frequency: only the pairs whose opposite vertex moved change it (Eq. 10); the threshold
-            # uses the more sensitive of the initial and new frequencies.
-            sens = sens0[j]
-            moved = False
-            if r >= 2:
-                npx = _length_px(gx, gy, gz, hx, hy, hz, rows, focal_px, width_px, height_px)
-                s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
-                if s_new > sens:
-                    sens = s_new
-                    moved = True
+            # the threshold uses the more sensitive of the initial and new frequencies (_displaced_pair)
             e1_inv = 1.0 if (s == 1.0 or not moved) else sens ** (1.0 - s)
             # -------------------------------------------------------------- the value at d1 (every mode)
             # n_up: the lights whose cheap bound could beat ``best`` (counted in the vectorised loop, so
@@ -686,30 +703,15 @@ def _element_ratio_at(d, record):
     """``delta_c / T`` of one element (its :func:`_element_record`) at displacement ``d``, with :func:`_evaluate`'s
     arithmetic for it (the same number); -1 where a face of the pair collapses."""
     r, (vx, vy, vz), (dx, dy, dz), corners, (sign0, sens0, cj, t0), (lx, ly, lz), rows, cam, model = record
-    focal_px, width_px, height_px, px_per_degree = cam
     a_, f0_, p_, k1, k2, s, b = model
     nx = vx + d * dx
     ny = vy + d * dy
     nz = vz + d * dz
-    # the pair's corners e0, e1, a, b with the moving one displaced
-    ex, ey, ez = (nx, ny, nz) if r == 0 else corners[0]
-    fx, fy, fz = (nx, ny, nz) if r == 1 else corners[1]
-    gx, gy, gz = (nx, ny, nz) if r == 2 else corners[2]
-    hx, hy, hz = (nx, ny, nz) if r == 3 else corners[3]
-    ax, ay, az, lena = _cross_unit(fx - ex, fy - ey, fz - ez, gx - ex, gy - ey, gz - ez)
-    bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
+    ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved = _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows,
+                                                                           cam, a_, f0_, p_)
     if not (lena > 0.0 and lenb > 0.0):
         return -1.0
-    side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
-    fsign = -1.0 if side * sign0 < 0.0 else 1.0
-    sens = sens0
-    moved = False
-    if r >= 2:
-        npx = _length_px(gx, gy, gz, hx, hy, hz, rows, focal_px, width_px, height_px)
-        s_new = _csf(px_per_degree / max(npx, 2.0), a_, f0_, p_)
-        if s_new > sens:
-            sens = s_new
-            moved = True
+    fsign = -1.0 if flip else 1.0
     la = _mx(lx * ax + ly * ay + lz * az, 0.0)
     lb = _mx(lx * bx + ly * by + lz * bz, 0.0)
     dc = _ab(_ab(la - lb) / _mx(la + lb, 1e-300) - fsign * cj)
