@@ -43,13 +43,18 @@ it reaches the threshold, by an upper bound of the visibility over the whole int
 - Moving one vertex along a line, the un-normalised normal of every face through it is linear in
   ``d`` (a cross product of two edges from the moving vertex; the quadratic term is ``u x u = 0``),
   so the unit normal runs along the shorter great-circle arc between its values at ``d0`` and
-  ``d1``.  For a unit light, ``l . n`` on that arc exceeds the larger of its end values by at most
-  ``1 - cos(gamma / 2)`` (``gamma`` the arc's angle) and falls below the smaller by at most as much:
-  a range of each face's luminance, exact up to second order in the step.
+  ``d1``.  On that arc ``l . n = M cos(psi) + V sin(psi)`` (``psi`` the angle from the arc's midpoint):
+  its largest value is an end's or, where it peaks inside the arc, ``sqrt(M^2 + V^2)``, and its smallest
+  an end's (a positive cosine has no inner minimum on an arc shorter than a half circle): each face's
+  luminance range over the step, exact up to rounding (:func:`_luminance_top`; never wider than the arc
+  slack ``1 - cos(gamma / 2)`` for a unit light, ``gamma`` the arc's angle, the bound used before).
 - The new contrast ``|la - lb| / (la + lb)`` is a function of ``la / lb`` alone, so over the box of
   luminances its extremes are at two corners (and 0 when the box meets ``la = lb``).
 - The convexity sign ``nA . (b - e0)`` has the sign of the tetrahedron volume of the pair, which is
-  affine in the moving vertex: it can change inside the interval only if it differs at an end.
+  affine in the moving vertex: it can change inside the interval only if it differs at an end, and then
+  at the zero of the volume's interpolation, where the two faces are coplanar; the step is bounded on
+  each side of that point with its own sign (one box spanning both sides would take ``c' + c0`` with the
+  larger ``c'`` of either side, a bound loose by about ``2 c'``).
 - The frequency of the pairs whose opposite vertex moves: the projected end point runs along a
   segment on screen (perspective maps segments to segments while in front of the camera), so the
   cycle's pixel length lies between the point-to-segment distance and the larger end distance; the
@@ -102,8 +107,10 @@ JUMP_ABS = 1e-14
 #: Proved steps shorter than this (relative) twice in a row: the bound cannot close the gap (a face
 #: swinging round as it passes through a degenerate position, a jump): stop there, flagged as a jump.
 STALL_REL = 1e-7
-#: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound.
-REFINE_FRACTION = 0.8
+#: Elements whose cheap box bound reaches this fraction of the threshold ratio get the refined bound (only those can
+#: fail a step; the step control aims at the band whatever the bound, so it needs no tighter estimate of the rest:
+#: 0.8 and 0.99 took the same evaluations, 3.128 per vertex on 19,891 of horse.ply subdivided twice, 64 lights).
+REFINE_FRACTION = 0.99
 #: The sweep's first step (:func:`_first_step`): ``FIRST_STEP_OF_THRESHOLD / S + tangent * tau`` of the
 #: mean length of the edges at the vertex, ``S`` the largest initial sensitivity (the CSF at the
 #: frequency, Eq. 6) of its pairs, ``1 / S`` the contrast threshold without masking (Eq. 8), ``tau`` the
@@ -122,11 +129,6 @@ FIRST_STEP_TANGENT = 0.093
 FIRST_STEP_OF_UPPER = 5e-4
 #: Secant steps of the step control's element solve (:func:`_element_solve`).
 ELEMENT_STEPS = 3
-#: The share of the room to the threshold ratio a step aims at (:func:`_first_crossing`): the step lands on its
-#: goal, so the bound is expected at ``x_c + GOAL_SHARE (x_t - x_c)``; below 1, so that whether a step is proved
-#: is not left to rounding (0.99 and 1 took the same evaluations within 0.13 % on samples of buste.off, bimba.off,
-#: horse.ply and its subdivision: 3.905 and 3.903 per vertex on 3,000 of the subdivision's vertices).
-GOAL_SHARE = 0.99
 
 # modes of _evaluate
 _VALUE = 0  # visibility at d1 only
@@ -224,9 +226,11 @@ def _length_px(px, py, pz, qx, qy, qz, rows, focal_px, width_px, height_px):
 @numba.njit(cache=True, inline="always")
 def _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows, cam, a_, f0_, p_):
     """A face pair whose corner of role ``r`` (0-3: e0, e1, a, b) moved to ``(nx, ny, nz)``; ``corners`` its four
-    corners before, as 3-tuples.  Returns ``(ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved)``: the unit
+    corners before, as 3-tuples.  Returns ``(ax, ay, az, lena, bx, by, bz, lenb, vol, sens, moved)``: the unit
     normals and cross-product lengths of face A = (e0, e1, a) and face B = (e1, e0, b); where both are > 0 also
-    the convexity flip (Eq. 12, the sign of ``nA . (b - e0)`` against the initial ``sign0``) and the sensitivity
+    ``vol``, the pair's signed volume ``(e1 - e0) x (a - e0) . (b - e0)`` times the initial sign ``sign0`` of
+    ``nA . (b - e0)`` (negative where the convexity flipped, Eq. 12; affine in the displacement, as a determinant
+    with one moving column, so that a step can find where it changes sign) and the sensitivity
     the threshold uses: the more sensitive of the initial ``sens0`` and the new frequency's (Eq. 10; only the pairs
     whose opposite vertex moved change it), ``moved`` when the new one is.  :func:`_evaluate` and
     :func:`_element_ratio_at` share it, so that the element solve's ratio is the evaluation's number."""
@@ -238,9 +242,8 @@ def _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows, cam, a_, f0_, p_
     bx, by, bz, lenb = _cross_unit(ex - fx, ey - fy, ez - fz, hx - fx, hy - fy, hz - fz)
     sens = sens0
     if not (lena > 0.0 and lenb > 0.0):
-        return ax, ay, az, lena, bx, by, bz, lenb, False, sens, False  # a face collapsed to a segment
-    side = ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)
-    flip = side * sign0 < 0.0
+        return ax, ay, az, lena, bx, by, bz, lenb, 0.0, sens, False  # a face collapsed to a segment
+    vol = (ax * (hx - ex) + ay * (hy - ey) + az * (hz - ez)) * lena * sign0
     moved = False
     if r >= 2:
         focal_px, width_px, height_px, px_per_degree = cam
@@ -249,7 +252,7 @@ def _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows, cam, a_, f0_, p_
         if s_new > sens:
             sens = s_new
             moved = True
-    return ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved
+    return ax, ay, az, lena, bx, by, bz, lenb, vol, sens, moved
 
 
 @numba.njit(cache=True, inline="always")
@@ -292,6 +295,59 @@ def _arc_slack(x0, y0, z0, x1, y1, z1):
     return q / (1.0 + np.sqrt(1.0 - q)) + SLACK_EPS
 
 
+@numba.njit(cache=True, inline="always")
+def _arc_geometry(moves, x0, y0, z0, x1, y1, z1):
+    """What :func:`_luminance_top` needs of a face's unit normal running along the shorter great-circle arc from
+    ``(x0, y0, z0)`` to ``(x1, y1, z1)`` (a face with one moving corner: its cross product is linear in ``d``):
+    ``(q, 1 / cos^2, 1 / sin^2, slack, floor, below)``.  ``q = sin^2`` of half the arc's angle where the exact
+    extremes apply (a face that moves along an arc shorter than a half circle), else 0; ``slack`` the arc slack
+    (:func:`_arc_slack`; :data:`SLACK_EPS` for a face that does not move), the most the largest value can exceed
+    the ends'; ``floor`` what it exceeds them by at least (``slack`` where the extremes are not exact, else 0);
+    ``below`` how far the smallest can fall below the ends' (:data:`SLACK_EPS` where exact, else ``slack``)."""
+    if not moves:
+        return 0.0, 0.0, 0.0, SLACK_EPS, SLACK_EPS, SLACK_EPS
+    q = ((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2) / 4.0
+    slack = _arc_slack(x0, y0, z0, x1, y1, z1)
+    if 0.0 < q < 1.0:
+        return q, 1.0 / (1.0 - q), 1.0 / q, slack, 0.0, SLACK_EPS
+    return 0.0, 0.0, 0.0, slack, slack, slack
+
+
+@numba.njit(cache=True, inline="always")
+def _luminance_top(r0, r1, geo):
+    """The largest ``l . n`` over a face's arc (:func:`_arc_geometry`) whose ends give ``r0`` and ``r1``, up to
+    rounding.  On the arc, ``l . n = M cos(psi) + V sin(psi)`` for ``psi`` in ``[-h, h]`` from its midpoint, with
+    ``M cos(h) = (r0 + r1) / 2`` and ``V sin(h) = (r1 - r0) / 2``: it peaks inside where ``M > 0`` and
+    ``|V| cos(h) < M sin(h)``, at ``R = sqrt(M^2 + V^2)``, otherwise at an end.  ``R - max`` is bounded by
+    ``(R^2 - max^2) / (2 max)`` (no square root), and never taken above the arc slack (which bounds it too).  The
+    smallest is at an end (or <= 0: on an arc shorter than a half circle a positive cosine has no inner minimum).
+    """
+    q, inv_c2, inv_s2, slack, floor, _ = geo
+    top = _mx(r0, r1)
+    p = 0.5 * (r0 + r1)
+    h = 0.5 * (r1 - r0)
+    inner = (p > 0.0) & (_ab(h) * (1.0 - q) < p * q)  # never where q = 0
+    excess = (p * p * inv_c2 + h * h * inv_s2 - top * top) / (2.0 * _mx(top, 1e-300))  # (top > 0 where inner)
+    return top + _mx(_mn(slack, _mx(excess if inner else 0.0, 0.0) + SLACK_EPS), floor)
+
+
+@numba.njit(cache=True, inline="always")
+def _box_dc(ra0, rb0, ra1, rb1, geo_a, geo_b, cj, fsign):
+    """Bound of ``delta_c = |c' - fsign c0|`` over a step whose ends give the raw luminances ``(ra0, rb0)`` and
+    ``(ra1, rb1)`` and along which the convexity sign does not change: each face's luminance within its range over
+    its arc (:func:`_luminance_top`; the smallest at an end), the new contrast ``|la - lb| / (la + lb)`` (a function
+    of ``la / lb``) at the box's two extreme corners, and 0 where the box meets ``la = lb``."""
+    alo = _mx(_mn(ra0, ra1) - geo_a[5], 0.0)
+    ahi = _mx(_luminance_top(ra0, ra1, geo_a), 0.0)
+    blo = _mx(_mn(rb0, rb1) - geo_b[5], 0.0)
+    bhi = _mx(_luminance_top(rb0, rb1, geo_b), 0.0)
+    g1 = _ab(ahi - blo) / _mx(ahi + blo, 1e-300)
+    g2 = _ab(alo - bhi) / _mx(alo + bhi, 1e-300)
+    cmax = _mx(g1, g2)
+    cmin = 0.0 if (alo <= bhi and blo <= ahi) else _mn(g1, g2)
+    return _mx(cmax - fsign * cj, cj - cmin)
+
+
 @numba.njit(cache=True)
 def _ratio_at(probability, beta):
     """``delta_c / T`` at which Eq. (11) gives ``probability``."""
@@ -313,7 +369,8 @@ def _alloc(mmax, nl, nk):
     inv_floor (m, L) ``1 / max(1/sens0, gain sens0^(s-1))`` (``delta_c * inv_floor >= delta_c / T``; 0 where it
     does not count); inv_gain (m, L) ``1 / gain`` with ``gain = k1 (k2 c0)^s`` (0 where it does not count);
     gain (m, L); t0 (m, L) Eq. (8) at the initial contrast and frequency, computed on first use (-1 = not yet);
-    state buffers (3, K, m, ...): na, nb unit normal and cross-product length of faces A and B; fl flipped;
+    state buffers (3, K, m, ...): na, nb unit normal and cross-product length of faces A and B; vols the
+    signed volume of :func:`_displaced_pair` (negative: flipped);
     pm pixels and depth of the moving vertex; ra, rb raw luminances ``l . n``; cs new contrast;
     work arrays (L,): ub, dc, xb, dcb.
 
@@ -325,7 +382,7 @@ def _alloc(mmax, nl, nk):
     return (np.empty((mmax, 4, 3)), np.empty(mmax, dtype=np.int64), np.empty(mmax), np.empty(mmax),
             np.zeros((mmax, 3)), np.empty((mmax, nl)), np.empty((mmax, nl)), np.empty((mmax, nl)),
             np.empty((mmax, nl)), np.empty((mmax, nl)),
-            np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax), dtype=np.bool_),
+            np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax, 4)), np.zeros((3, nk, mmax)),
             np.zeros((3, nk, mmax, 3)), np.zeros((3, nk, mmax, nl)), np.zeros((3, nk, mmax, nl)),
             np.zeros((3, nk, mmax, nl)),
             np.empty(nl), np.empty(nl), np.empty(nl), np.empty(nl))
@@ -345,7 +402,7 @@ def _prepare(v, nk, pairs_of_v, roles_of_v, positions, pairs, na0, nb0, sens0_al
     lights : (3, L) float64, unit directions towards the lights (one row per coordinate).
     """
     (quad, role, sign0, sens0, fixed_px, c0, inv_floor, inv_gain, gain, t0,
-     na, nb, fl, pm, ra, rb, cs, w_ub, w_dc, w_xb, w_dcb) = qs
+     na, nb, vols, pm, ra, rb, cs, w_ub, w_dc, w_xb, w_dcb) = qs
     k1, k2, s = model[3], model[4], model[5]
     focal_px, width_px, height_px = cam[0], cam[1], cam[2]
     m = pairs_of_v.shape[0]
@@ -381,7 +438,7 @@ def _prepare(v, nk, pairs_of_v, roles_of_v, positions, pairs, na0, nb0, sens0_al
                 nb[0, k, j, x] = nb0[p, x]
             na[0, k, j, 3] = lena
             nb[0, k, j, 3] = lenb
-            fl[0, k, j] = False
+            vols[0, k, j] = sign0[j] * sign0[j] * lena  # the state at d = 0 is not flipped
             pm[0, k, j, 0] = vu
             pm[0, k, j, 1] = vv
             pm[0, k, j, 2] = vd
@@ -473,11 +530,13 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     bound's size), and the state at ``d1`` into buffer :func:`_next_buffer` ``(cur)`` (never buffer 0, the
     state at ``d = 0``).
 
-    The bound of the new contrast is the tighter of two: the luminance box (each face's luminance
-    within its end values widened by the arc slack, exact to second order when one face moves), and
-    for pairs whose two faces move, the contrast along the straight path between the end luminances
-    (monotone in ``d`` but where it crosses 0: ``la/lb`` is a Moebius function of ``d`` there) widened
-    by the interpolation error of each luminance (second order in the step) times the contrast's
+    The bound of the new contrast: first a cheap luminance box (each face's luminance within its end
+    values widened by the arc slack; one vectorised loop over the lights).  For the elements it does not
+    prove, the tightest of: the box of each face's exact luminance range (:func:`_box_dc`; exact when one
+    face moves); for a pair whose convexity flips inside the step, that box on each side of the flip with
+    its own sign; and for pairs whose two faces move, the contrast along the straight path between the end
+    luminances (monotone in ``d`` but where it crosses 0: ``la/lb`` is a Moebius function of ``d`` there)
+    widened by the interpolation error of each luminance (second order in the step) times the contrast's
     gradient.
 
     Eq. (8)'s masking term costs two powers; it is evaluated only for the elements whose cheap upper
@@ -487,7 +546,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
     reference counting per array, more than a loop over 64 lights).
     """
     (quad, role, sign0, sens0, fixed_px, c0, inv_floor, inv_gain, gain, t0,
-     na, nb, fl, pm, ra, rb, cs, w_ub, w_dc, w_xb, w_dcb) = qs
+     na, nb, vols, pm, ra, rb, cs, w_ub, w_dc, w_xb, w_dcb) = qs
     a_, f0_, p_, k1, k2, s, b, beta = model
     focal_px, width_px, height_px, px_per_degree = cam[0], cam[1], cam[2], cam[3]
     nl = lights.shape[1]
@@ -511,8 +570,9 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             # the pair's corners as numbers, not an array (no allocation); face A = (e0, e1, a), face B = (e1, e0, b)
             corners = ((quad[j, 0, 0], quad[j, 0, 1], quad[j, 0, 2]), (quad[j, 1, 0], quad[j, 1, 1], quad[j, 1, 2]),
                        (quad[j, 2, 0], quad[j, 2, 1], quad[j, 2, 2]), (quad[j, 3, 0], quad[j, 3, 1], quad[j, 3, 2]))
-            ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved = _displaced_pair(
+            ax, ay, az, lena, bx, by, bz, lenb, vol, sens, moved = _displaced_pair(
                 r, nx, ny, nz, corners, sign0[j], sens0[j], rows, cam4, a_, f0_, p_)
+            flip = vol < 0.0
             if not (lena > 0.0 and lenb > 0.0):
                 # A face collapsed to a segment at this d: no normal, no contrast (and nothing proved).
                 if want_bound:
@@ -577,15 +637,12 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             nb[nxt, k, j, 1] = by
             nb[nxt, k, j, 2] = bz
             nb[nxt, k, j, 3] = lenb
-            fl[nxt, k, j] = flip
-            fsign_b = -1.0 if (flip or fl[cur, k, j]) else 1.0
-            # luminance slack of each face (rounding only for a face that does not move)
-            slack_a = SLACK_EPS
-            slack_b = SLACK_EPS
-            if r != 3:  # face A moves
-                slack_a = _arc_slack(na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], ax, ay, az)
-            if r != 2:  # face B moves
-                slack_b = _arc_slack(nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], bx, by, bz)
+            vols[nxt, k, j] = vol
+            vol0 = vols[cur, k, j]
+            fsign_b = -1.0 if (vol < 0.0 or vol0 < 0.0) else 1.0
+            # each face's unit normal runs along a great-circle arc over the step (_arc_geometry)
+            geo_a = _arc_geometry(r != 3, na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], ax, ay, az)
+            geo_b = _arc_geometry(r != 2, nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], bx, by, bz)
             # sensitivity bound over the step (pairs whose opposite vertex moves)
             sens_b = sens
             eb_inv = 1.0
@@ -609,9 +666,11 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 if s != 1.0:
                     eb_inv = (sens0[j] if s > 1.0 else sens_b) ** (1.0 - s)
             fixed_sens = r < 2
-            n_ref = 0
+            slack_a = geo_a[3]
+            slack_b = geo_b[3]
             for l in range(nl):
-                # the luminance box
+                # the luminance box, each face's range widened by its arc slack (the exact range, _box_dc, is for
+                # the elements this does not prove: computed below, as it does not vectorise)
                 ra0 = ra[cur, k, j, l]
                 rb0 = rb[cur, k, j, l]
                 ra1 = ra[nxt, k, j, l]
@@ -627,9 +686,43 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 cj = c0[j, l]
                 dcb = _mx(cmax - fsign_b * cj, cj - cmin)
                 w_dcb[l] = dcb
-                xb = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
-                w_xb[l] = xb
+                w_xb[l] = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
+            n_ref = 0
+            for l in range(nl):
+                xb = w_xb[l]
                 n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
+            # (only where the box leaves an element to refine: elsewhere it proves the step already)
+            split = n_ref > 0 and (vol < 0.0) != (vol0 < 0.0) and step > 0.0
+            if split:
+                # The convexity flips inside the step, where the signed volume (affine in d) is 0: the whole step's box
+                # takes delta_c = c' + c0 with the larger c' of either side; bounded on each side of the flip with its
+                # own sign instead (the faces there nearly coplanar, c' near 0), the bound is as tight as without a flip.
+                d_flip = min(max(d0 + step * (vol0 / (vol0 - vol)), d0), d1)
+                sax, say, saz, slena, sbx, sby, sbz, slenb, _, _, _ = _displaced_pair(
+                    r, vpos[0] + d_flip * dirs[k, 0], vpos[1] + d_flip * dirs[k, 1], vpos[2] + d_flip * dirs[k, 2],
+                    corners, sign0[j], sens0[j], rows, cam4, a_, f0_, p_)
+                split = slena > 0.0 and slenb > 0.0
+                if split:
+                    geo_a0 = _arc_geometry(r != 3, na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], sax, say, saz)
+                    geo_b0 = _arc_geometry(r != 2, nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], sbx, sby, sbz)
+                    geo_a1 = _arc_geometry(r != 3, sax, say, saz, ax, ay, az)
+                    geo_b1 = _arc_geometry(r != 2, sbx, sby, sbz, bx, by, bz)
+                    fsign0 = -1.0 if vol0 < 0.0 else 1.0
+                    fsign1 = -1.0 if vol < 0.0 else 1.0
+                    for l in range(nl):
+                        cj = c0[j, l]
+                        ras = lights[0, l] * sax + lights[1, l] * say + lights[2, l] * saz
+                        rbs = lights[0, l] * sbx + lights[1, l] * sby + lights[2, l] * sbz
+                        dcb = _mn(w_dcb[l], _mx(_box_dc(ra[cur, k, j, l], rb[cur, k, j, l], ras, rbs, geo_a0, geo_b0, cj,
+                                                        fsign0),
+                                                _box_dc(ras, rbs, ra[nxt, k, j, l], rb[nxt, k, j, l], geo_a1, geo_b1, cj,
+                                                        fsign1)))
+                        w_dcb[l] = dcb
+                        w_xb[l] = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
+                    n_ref = 0
+                    for l in range(nl):
+                        xb = w_xb[l]
+                        n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
             if n_ref == 0:
                 # nothing to refine (``bmax`` only grows in the loop below): the largest box bound
                 for l in range(nl):
@@ -649,6 +742,9 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 if xb >= x_ref and xb * (1.0 + 1e-12) >= bmax and c0[j, l] >= 0.0:
                     cj = c0[j, l]
                     dcb = w_dcb[l]
+                    if not split:  # (a split step's bound has the exact ranges already)
+                        dcb = _mn(dcb, _box_dc(ra[cur, k, j, l], rb[cur, k, j, l], ra[nxt, k, j, l], rb[nxt, k, j, l],
+                                               geo_a, geo_b, cj, fsign_b))
                     if r < 2 and step > 0.0:
                         if not curv:
                             curv = True
@@ -707,11 +803,11 @@ def _element_ratio_at(d, record):
     nx = vx + d * dx
     ny = vy + d * dy
     nz = vz + d * dz
-    ax, ay, az, lena, bx, by, bz, lenb, flip, sens, moved = _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows,
-                                                                           cam, a_, f0_, p_)
+    ax, ay, az, lena, bx, by, bz, lenb, vol, sens, moved = _displaced_pair(r, nx, ny, nz, corners, sign0, sens0, rows,
+                                                                          cam, a_, f0_, p_)
     if not (lena > 0.0 and lenb > 0.0):
         return -1.0
-    fsign = -1.0 if flip else 1.0
+    fsign = -1.0 if vol < 0.0 else 1.0
     la = _mx(lx * ax + ly * ay + lz * az, 0.0)
     lb = _mx(lx * bx + ly * by + lz * bz, 0.0)
     dc = _ab(_ab(la - lb) / _mx(la + lb, 1e-300) - fsign * cj)
@@ -860,10 +956,10 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     :data:`FLAG_NON_MONOTONE`'s first case; it does not change ``d``).  ``t_first``: the first
     displacement tried (:func:`_first_step` for a vertex's own JND).
 
-    Step control: the first displacement is ``t_first``; each next one aims at a goal ratio the bound can
-    prove: over a step the bound exceeds the visibility's own rise by a factor ``kappa`` measured on the
-    last proved step whose bound was refined (prior 1.2, to which an unmeasured ``kappa`` relaxes), so the
-    goal is ``x_c + GOAL_SHARE (x_t - x_c) / kappa``, capped in the lower part of the band.  The displacement
+    Step control: the first displacement is ``t_first``; each next one aims at the goal ratio ``x_low``, in the
+    lower part of the band (the bound is tight enough to prove the whole way there in most steps: each face's
+    luminance range over the step is exact, :func:`_box_dc`, and a step across a convexity flip is bounded on
+    each side of it).  The displacement
     is where the element that gave the latest evaluation its ratio reaches the goal (:func:`_element_solve`:
     the visibility is that element's until another overtakes it, so the step lands on the goal, where a
     model of the visibility from two or three of its values landed a few per cent off and cost a step
@@ -871,15 +967,19 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     stall below a level the visibility does not reach), the step is predicted from the ratio itself (on the
     quadratic through the origin and two points, :func:`_interpolate`, between the last proved point and
     the nearest point evaluated above it; or extrapolated on that quadratic through the two nearest points
-    below the goal, else on a power law, growing by at least 0.1 %).  After the first failed step the step
-    is also limited by a length ``h`` that doubles after a proved step and shrinks after a failed one (by
-    the fraction of the step the bound could have proved were it linear in it, within [0.05, 0.9]), so
-    that a region the bound cannot prove in one step is crossed in steps that grow again behind it.
+    below the goal, else on a power law, growing by at least 0.1 %).  After a step whose bound failed although
+    its visibility was below the threshold, the step is limited by a length ``h`` that doubles after a proved
+    step and shrinks after a failed one (by the fraction of the step the bound could have proved were it linear
+    in it, within [0.05, 0.9]), so that a region the bound cannot prove in one step is crossed in steps that
+    grow again behind it; and where that step's visibility was in the band, its displacement is the next target
+    (proved in steps of ``h``: it is the answer once the bound reaches it).  A step whose visibility itself
+    reached the threshold sets no ``h``: the element solve lands below it.
     (These constants were tuned on buste.off with 256 lights and horse.ply with 64 lights and one front
     light: 6.67, 6.66 and 3.76 evaluations per vertex before, 5.03, 4.89 and 3.25 after; with the
     sensitivity in the first step, the quadratic and ``h`` unlimited until a failure, 4.93, 4.79 and 3.05,
-    and horse.ply subdivided twice 6.05 -> 5.00; with the element solve, benchmarks/README.md.  The proof,
-    and so the first-crossing property, does not depend on them.)
+    and horse.ply subdivided twice 6.05 -> 5.00; with the element solve, the exact luminance ranges, the
+    bound split at a convexity flip and the goal at ``x_low``, benchmarks/README.md.  The proof, and so the
+    first-crossing property, does not depend on them.)
     """
     beta = model[7]
     x_t = _ratio_at(th, beta)
@@ -896,7 +996,6 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
     t_n = -1.0  # the latest displacement above t_c evaluated without being proved (-1: none)
     x_n = 0.0
     h = np.inf
-    kappa = 1.2
     stalls = 0
     flags = 0
     n_evals = 0
@@ -908,12 +1007,6 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
                                          x_cert)
         n_evals += 1
         if not fail:  # proved: no displacement in [t_c, t1] is visible
-            rise = max(x1, x_c) - x_c
-            if rise > 1e-3 * (x_t - x_c) and bmax >= REFINE_FRACTION * x_cert:
-                # (on a plateau the ratio says nothing; below REFINE_FRACTION the bound was not refined)
-                kappa = min(max((bmax - x_c) / rise, 1.0), 1e6)
-            elif kappa > 1.2:
-                kappa = max(0.5 * kappa, 1.2)  # not measured: relax towards the prior
             if x1 < x_c * (1.0 - 1e-9):
                 flags |= FLAG_NON_MONOTONE
             stalls = stalls + 1 if t1 - t_c <= STALL_REL * t1 else 0
@@ -940,10 +1033,10 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             frac = 0.5
             if bmax > x_c:
                 frac = min(max(0.9 * (x_t - x_c) / (bmax - x_c), 0.05), 0.9)
-            h = (t1 - t_c) * frac
+            h = (t1 - t_c) * frac if x1 < x_cert else np.inf
             if h <= max(JUMP_REL * t_c, JUMP_ABS * upper):
                 return t_c, _probability(x_c, beta), flags | FLAG_JUMP, n_evals
-        goal = min(x_low, x_c + GOAL_SHARE * (x_t - x_c) / kappa)
+        goal = x_low
         plateau = False
         if t_n > 0.0 and x_n >= goal:
             t_try = _interpolate(t_c, x_c, t_n, x_n, goal)
@@ -979,6 +1072,8 @@ def _first_crossing(vpos, dirs, m, qs, lights, view, cam, model, csf_max, th, pr
             # a visible displacement is known but the goal allows only a tiny step (a plateau, or a
             # bound that is loose however short the step where the visibility jumps): close in by halves
             t_try = t_c + 0.5 * (t_hi - t_c)
+        if t_hi > 0.0 and x_hi < x_cert:
+            t_try = t_hi  # in the band: the answer once proved (in steps of h)
         t_try = min(t_try, t_c + h)
     if not found:
         return t_c, _probability(x_c, beta), flags | FLAG_MAX_EVALS, n_evals
