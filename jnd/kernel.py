@@ -495,6 +495,20 @@ def _ab(a):
 
 
 @numba.njit(cache=True, inline="always")
+def _ratio_bounds(w_dcb, w_xb, inv_floor, inv_gain, j, nl, fixed_sens, sens_b, eb_inv, x_ref, bmax):
+    """The cheap bound of each light's ratio over a step, ``w_xb``, from its contrast-change bound ``w_dcb``
+    (``delta_c`` times a bound of ``1 / T``: :func:`_alloc`'s ``inv_floor`` for a pair whose frequency stays,
+    else ``min(sens_b, inv_gain / eb_inv)``); returns how many are left to refine (at least ``x_ref`` and not
+    below ``bmax``)."""
+    n_ref = 0
+    for l in range(nl):
+        xb = w_dcb[l] * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
+        w_xb[l] = xb
+        n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
+    return n_ref
+
+
+@numba.njit(cache=True, inline="always")
 def _path_bound(ra0, rb0, ra1, rb1, lena0, lena, lenb0, lenb, c_s, c_e, cj, fsign_b, ka1, ka2, kb1, kb2, step, h8):
     """Contrast-change bound over a step for a pair whose two faces move: the contrast along the straight
     path between the end luminances (``la/lb`` is a Moebius function of ``d`` on it, so the contrast is
@@ -686,11 +700,7 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 cj = c0[j, l]
                 dcb = _mx(cmax - fsign_b * cj, cj - cmin)
                 w_dcb[l] = dcb
-                w_xb[l] = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
-            n_ref = 0
-            for l in range(nl):
-                xb = w_xb[l]
-                n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
+            n_ref = _ratio_bounds(w_dcb, w_xb, inv_floor, inv_gain, j, nl, fixed_sens, sens_b, eb_inv, x_ref, bmax)
             # (only where the box leaves an element to refine: elsewhere it proves the step already)
             split = n_ref > 0 and (vol < 0.0) != (vol0 < 0.0) and step > 0.0
             if split:
@@ -718,11 +728,8 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                                                 _box_dc(ras, rbs, ra[nxt, k, j, l], rb[nxt, k, j, l], geo_a1, geo_b1, cj,
                                                         fsign1)))
                         w_dcb[l] = dcb
-                        w_xb[l] = dcb * (inv_floor[j, l] if fixed_sens else _mn(sens_b, inv_gain[j, l] * eb_inv))
-                    n_ref = 0
-                    for l in range(nl):
-                        xb = w_xb[l]
-                        n_ref += 1 if (xb >= x_ref and xb * (1.0 + 1e-12) >= bmax) else 0
+                    n_ref = _ratio_bounds(w_dcb, w_xb, inv_floor, inv_gain, j, nl, fixed_sens, sens_b, eb_inv, x_ref,
+                                          bmax)
             if n_ref == 0:
                 # nothing to refine (``bmax`` only grows in the loop below): the largest box bound
                 for l in range(nl):
