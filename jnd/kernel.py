@@ -498,7 +498,7 @@ def _ab(a):
 def _ratio_bounds(w_dcb, w_xb, inv_floor, inv_gain, j, nl, fixed_sens, sens_b, eb_inv, x_ref, bmax):
     """The cheap bound of each light's ratio over a step, ``w_xb``, from its contrast-change bound ``w_dcb``
     (``delta_c`` times a bound of ``1 / T``: :func:`_alloc`'s ``inv_floor`` for a pair whose frequency stays,
-    else ``min(sens_b, inv_gain / eb_inv)``); returns how many are left to refine (at least ``x_ref`` and not
+    else ``min(sens_b, inv_gain * eb_inv)``); returns how many are left to refine (at least ``x_ref`` and not
     below ``bmax``)."""
     n_ref = 0
     for l in range(nl):
