@@ -335,12 +335,16 @@ def _luminance_top(r0, r1, geo):
 def _box_dc(ra0, rb0, ra1, rb1, geo_a, geo_b, cj, fsign):
     """Bound of ``delta_c = |c' - fsign c0|`` over a step whose ends give the raw luminances ``(ra0, rb0)`` and
     ``(ra1, rb1)`` and along which the convexity sign does not change: each face's luminance within its range over
-    its arc (:func:`_luminance_top`; the smallest at an end), the new contrast ``|la - lb| / (la + lb)`` (a function
-    of ``la / lb``) at the box's two extreme corners, and 0 where the box meets ``la = lb``."""
-    alo = _mx(_mn(ra0, ra1) - geo_a[5], 0.0)
-    ahi = _mx(_luminance_top(ra0, ra1, geo_a), 0.0)
-    blo = _mx(_mn(rb0, rb1) - geo_b[5], 0.0)
-    bhi = _mx(_luminance_top(rb0, rb1, geo_b), 0.0)
+    its arc (:func:`_luminance_top`; the smallest at an end), and the contrast over that box (:func:`_corner_dc`)."""
+    return _corner_dc(_mx(_mn(ra0, ra1) - geo_a[5], 0.0), _mx(_luminance_top(ra0, ra1, geo_a), 0.0),
+                      _mx(_mn(rb0, rb1) - geo_b[5], 0.0), _mx(_luminance_top(rb0, rb1, geo_b), 0.0), cj, fsign)
+
+
+@numba.njit(cache=True, inline="always")
+def _corner_dc(alo, ahi, blo, bhi, cj, fsign):
+    """Bound of ``delta_c = |c' - fsign c0|`` over the luminance box ``[alo, ahi] x [blo, bhi]``: the new contrast
+    ``|la - lb| / (la + lb)`` (a function of ``la / lb``) is largest at one of the box's two extreme corners and
+    smallest there too, or 0 where the box meets ``la = lb``."""
     g1 = _ab(ahi - blo) / _mx(ahi + blo, 1e-300)
     g2 = _ab(alo - bhi) / _mx(alo + bhi, 1e-300)
     cmax = _mx(g1, g2)
@@ -654,9 +658,13 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
             vols[nxt, k, j] = vol
             vol0 = vols[cur, k, j]
             fsign_b = -1.0 if (vol < 0.0 or vol0 < 0.0) else 1.0
-            # each face's unit normal runs along a great-circle arc over the step (_arc_geometry)
-            geo_a = _arc_geometry(r != 3, na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], ax, ay, az)
-            geo_b = _arc_geometry(r != 2, nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], bx, by, bz)
+            # luminance slack of each face (rounding only for a face that does not move)
+            slack_a = SLACK_EPS
+            slack_b = SLACK_EPS
+            if r != 3:  # face A moves
+                slack_a = _arc_slack(na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], ax, ay, az)
+            if r != 2:  # face B moves
+                slack_b = _arc_slack(nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], bx, by, bz)
             # sensitivity bound over the step (pairs whose opposite vertex moves)
             sens_b = sens
             eb_inv = 1.0
@@ -680,8 +688,6 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 if s != 1.0:
                     eb_inv = (sens0[j] if s > 1.0 else sens_b) ** (1.0 - s)
             fixed_sens = r < 2
-            slack_a = geo_a[3]
-            slack_b = geo_b[3]
             for l in range(nl):
                 # the luminance box, each face's range widened by its arc slack (the exact range, _box_dc, is for
                 # the elements this does not prove: computed below, as it does not vectorise)
@@ -689,17 +695,9 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 rb0 = rb[cur, k, j, l]
                 ra1 = ra[nxt, k, j, l]
                 rb1 = rb[nxt, k, j, l]
-                alo = _mx(_mn(ra0, ra1) - slack_a, 0.0)
-                ahi = _mx(_mx(ra0, ra1) + slack_a, 0.0)
-                blo = _mx(_mn(rb0, rb1) - slack_b, 0.0)
-                bhi = _mx(_mx(rb0, rb1) + slack_b, 0.0)
-                g1 = _ab(ahi - blo) / _mx(ahi + blo, 1e-300)
-                g2 = _ab(alo - bhi) / _mx(alo + bhi, 1e-300)
-                cmax = _mx(g1, g2)
-                cmin = 0.0 if (alo <= bhi and blo <= ahi) else _mn(g1, g2)
-                cj = c0[j, l]
-                dcb = _mx(cmax - fsign_b * cj, cj - cmin)
-                w_dcb[l] = dcb
+                w_dcb[l] = _corner_dc(_mx(_mn(ra0, ra1) - slack_a, 0.0), _mx(_mx(ra0, ra1) + slack_a, 0.0),
+                                      _mx(_mn(rb0, rb1) - slack_b, 0.0), _mx(_mx(rb0, rb1) + slack_b, 0.0), c0[j, l],
+                                      fsign_b)
             n_ref = _ratio_bounds(w_dcb, w_xb, inv_floor, inv_gain, j, nl, fixed_sens, sens_b, eb_inv, x_ref, bmax)
             # (only where the box leaves an element to refine: elsewhere it proves the step already)
             split = n_ref > 0 and (vol < 0.0) != (vol0 < 0.0) and step > 0.0
@@ -735,7 +733,10 @@ def _evaluate(mode, cur, d0, d1, vpos, dirs, m, qs, lights, view, cam, model, cs
                 for l in range(nl):
                     bmax = _mx(w_xb[l], bmax)  # as below: a NaN bound is passed over
                 continue
-            # the elements the cheap box bound does not prove: refine (path bound, exact Eq. 8)
+            # the elements the cheap box bound does not prove: refine (exact luminance ranges, path bound, exact Eq. 8);
+            # each face's unit normal runs along a great-circle arc over the step (_arc_geometry)
+            geo_a = _arc_geometry(r != 3, na[cur, k, j, 0], na[cur, k, j, 1], na[cur, k, j, 2], ax, ay, az)
+            geo_b = _arc_geometry(r != 2, nb[cur, k, j, 0], nb[cur, k, j, 1], nb[cur, k, j, 2], bx, by, bz)
             curv = False
             ka1 = -1.0
             ka2 = 0.0
